@@ -1,0 +1,319 @@
+"""Self-describing HDF5 results: atomic files, netCDF-compatible variables, readers.
+
+Every variable carries ``units`` and ``long_name``; coordinates are HDF5 dimension
+scales, so ``xarray.open_dataset(path, group=..., engine="h5netcdf")`` sees named
+dimensions and coordinates. Booleans are not valid netCDF, so masks and status codes
+are ``uint8`` with CF ``flag_values`` / ``flag_meanings``. The readers need only h5py
+and numpy, not eqscan's model.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import tempfile
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+# Attributes that h5py / netCDF use to implement dimension scales; hidden by the readers.
+_SCALE_ATTRS = {"DIMENSION_LIST", "REFERENCE_LIST", "CLASS", "NAME",
+                "_Netcdf4Dimid", "_Netcdf4Coordinates", "_nc3_strict"}
+
+
+def _fsync_dir(directory: Path) -> None:
+    """Make a rename durable (POSIX); harmless no-op where directories cannot be opened."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_h5(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator[h5py.File]:
+    """Yield an h5py.File on a temporary file beside ``path``; move it into place on success.
+
+    On any exception (KeyboardInterrupt included) the temporary file is removed and an
+    existing file at ``path`` is left untouched. Readers never see a half-written file.
+    """
+    target = Path(path)
+    if target.exists() and not overwrite:
+        raise FileExistsError(f"{target} already exists; pass --overwrite to replace it")
+    if not target.parent.is_dir():
+        raise FileNotFoundError(f"{target}: directory {target.parent} does not exist")
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.tmp", dir=target.parent or ".")
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        h5 = h5py.File(tmp, "w")
+        try:
+            yield h5
+            h5.flush()
+        finally:
+            h5.close()
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        if target.exists() and not overwrite:  # appeared while we were writing
+            raise FileExistsError(f"{target} already exists; pass --overwrite to replace it")
+        os.replace(tmp, target)
+        _fsync_dir(target.parent)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+# ----------------------------------------------------------------------------- attributes
+
+def _attr_value(value: Any) -> Any:
+    """Map a Python value onto a netCDF-friendly attribute value."""
+    if value is None:
+        return "none"
+    if isinstance(value, (bool, np.bool_)):
+        return int(value)
+    if isinstance(value, (str, int, float, np.integer, np.floating)):
+        return value
+    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
+        return value
+    if isinstance(value, (list, tuple)) and value:
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            return np.asarray(value)
+        if all(isinstance(v, str) for v in value):
+            return list(value)
+    return json.dumps(value, sort_keys=True, default=str)
+
+
+def set_attrs(obj: h5py.HLObject, attrs: Mapping[str, Any]) -> None:
+    """Write attributes: str/number as is, bool as 0/1, None as "none", dicts as JSON."""
+    for key, value in attrs.items():
+        obj.attrs[key] = _attr_value(value)
+
+
+def write_json_attr(obj: h5py.HLObject, name: str, value: Any) -> None:
+    """Store ``value`` (JSON-serialisable) as a JSON string attribute."""
+    obj.attrs[name] = json.dumps(value, sort_keys=True)
+
+
+def read_json_attr(obj: h5py.HLObject, name: str) -> Any:
+    """Inverse of :func:`write_json_attr`."""
+    return json.loads(_decode_attr(obj.attrs[name]))
+
+
+def write_config(root: h5py.Group, config: Any) -> None:
+    """Store the resolved configuration on ``root`` as ``config_toml`` and ``config_json``.
+
+    ``config`` is a settings dataclass or a nested dict. ``config_toml`` can be saved to a
+    file and loaded again with :func:`eqscan.config.load_config`.
+    """
+    from eqscan._settings import settings_to_dict
+    from eqscan.config.loader import config_to_toml
+    tree = config if isinstance(config, Mapping) else settings_to_dict(config)
+    root.attrs["config_toml"] = config_to_toml(config)
+    write_json_attr(root, "config_json", tree)
+
+
+def read_config(path_or_group: str | os.PathLike | h5py.Group) -> dict:
+    """The resolved configuration stored by :func:`write_config`, as a nested dict."""
+    with _opened(path_or_group) as group:
+        return read_json_attr(group.file, "config_json")
+
+
+# ----------------------------------------------------------------------------- writers
+
+def _resolve_scale(group: h5py.Group, dim: str) -> h5py.Dataset:
+    """Find the dimension scale ``dim`` in ``group`` or an enclosing group (netCDF scoping)."""
+    g = group
+    while True:
+        obj = g.get(dim)
+        if isinstance(obj, h5py.Dataset) and obj.is_scale:
+            return obj
+        if g.name == "/":
+            raise KeyError(f"{group.name}: no dimension scale named {dim!r}; "
+                           f"create it with make_dimension first")
+        g = g.parent
+
+
+def _attach_dims(ds: h5py.Dataset, dims: tuple[str, ...] | None) -> None:
+    if dims is None:
+        return
+    dims = tuple(dims)
+    if len(dims) != ds.ndim:
+        raise ValueError(f"{ds.name}: {ds.ndim}-D data but {len(dims)} dims {dims}")
+    for axis, dim in enumerate(dims):
+        scale = _resolve_scale(ds.parent, dim)
+        if scale.shape[0] != ds.shape[axis]:
+            raise ValueError(f"{ds.name}: axis {axis} has length {ds.shape[axis]} but "
+                             f"dimension {dim!r} has length {scale.shape[0]}")
+        ds.dims[axis].attach_scale(scale)
+
+
+def _as_storable(name: str, data: Any) -> np.ndarray:
+    arr = np.asarray(data)
+    if arr.dtype.kind == "b":
+        raise TypeError(f"{name}: booleans are not valid netCDF; use write_mask")
+    if arr.dtype.kind in "UO":
+        return np.asarray(arr, dtype=h5py.string_dtype())
+    return arr
+
+
+def _create(group: h5py.Group, name: str, data: np.ndarray, **kwargs) -> h5py.Dataset:
+    if name in group:
+        raise ValueError(f"{group.name.rstrip('/')}/{name} already exists")
+    return group.create_dataset(name, data=data, **kwargs)
+
+
+def write_array(group: h5py.Group, name: str, data: Any, *, units: str, long_name: str,
+                dims: tuple[str, ...] | None = None, attrs: Mapping[str, Any] | None = None,
+                compression: str | None = None) -> h5py.Dataset:
+    """Write an array with ``units`` and ``long_name``; ``dims`` names its dimension scales."""
+    arr = _as_storable(name, data)
+    ds = _create(group, name, arr, compression=compression if arr.ndim else None)
+    set_attrs(ds, {"units": units, "long_name": long_name, **(attrs or {})})
+    _attach_dims(ds, dims)
+    return ds
+
+
+def make_dimension(group: h5py.Group, name: str, values: Any, units: str,
+                   long_name: str) -> h5py.Dataset:
+    """A 1-D coordinate variable that is also an HDF5 dimension scale named ``name``."""
+    arr = _as_storable(name, values)
+    if arr.ndim != 1:
+        raise ValueError(f"dimension {name!r} must be 1-D, got shape {arr.shape}")
+    ds = _create(group, name, arr)
+    ds.make_scale(name)
+    set_attrs(ds, {"units": units, "long_name": long_name})
+    return ds
+
+
+def _cf_word(meaning: str) -> str:
+    return re.sub(r"\s+", "_", meaning.strip())
+
+
+def write_mask(group: h5py.Group, name: str, data: Any, meanings: Mapping[int, str], *,
+               long_name: str | None = None, dims: tuple[str, ...] | None = None,
+               compression: str | None = None) -> h5py.Dataset:
+    """A boolean mask or a small status code as ``uint8`` with CF flag attributes.
+
+    ``meanings`` maps each code to a word, e.g. ``{0: "diverged", 1: "converged"}``;
+    whitespace inside a meaning becomes ``_`` (CF flag_meanings are blank-separated).
+    Every value present in ``data`` must have a meaning.
+    """
+    arr = np.asarray(data)
+    if arr.dtype.kind not in "biu" and arr.size:
+        raise TypeError(f"{name}: mask must be boolean or integer, got {arr.dtype}")
+    codes = sorted(int(k) for k in meanings)
+    if not codes or codes[0] < 0 or codes[-1] > 255:
+        raise ValueError(f"{name}: flag values must be in 0..255, got {codes}")
+    present = set(np.unique(arr.astype(np.int64)).tolist())
+    if present - set(codes):
+        raise ValueError(f"{name}: values {sorted(present - set(codes))} have no meaning "
+                         f"(meanings given for {codes})")
+    ds = _create(group, name, arr.astype(np.uint8), compression=compression if arr.ndim else None)
+    ds.attrs["long_name"] = long_name or name
+    ds.attrs["flag_values"] = np.asarray(codes, dtype=np.uint8)
+    ds.attrs["flag_meanings"] = " ".join(_cf_word(meanings[c]) for c in codes)
+    _attach_dims(ds, dims)
+    return ds
+
+
+def flag_meanings(attrs: Mapping[str, Any]) -> dict[int, str]:
+    """``{code: meaning}`` from the ``flag_values`` / ``flag_meanings`` attributes."""
+    values = np.atleast_1d(np.asarray(attrs["flag_values"])).tolist()
+    words = _decode_attr(attrs["flag_meanings"]).split()
+    return dict(zip((int(v) for v in values), words))
+
+
+def write_table(group: h5py.Group, name: str,
+                columns: Mapping[str, tuple[Any, str, str]], *,
+                attrs: Mapping[str, Any] | None = None) -> h5py.Group:
+    """A table as subgroup ``name``: one 1-D dataset per column on a shared ``row`` dimension.
+
+    ``columns`` maps column name to ``(values, units, long_name)``; boolean columns are
+    stored as uint8 flags. Column order is kept in the ``columns`` attribute.
+    """
+    lengths = {col: len(np.atleast_1d(np.asarray(v[0]))) for col, v in columns.items()}
+    if len(set(lengths.values())) > 1:
+        raise ValueError(f"table {name!r}: columns differ in length: {lengths}")
+    n_rows = next(iter(lengths.values()), 0)
+    table = group.create_group(name)
+    make_dimension(table, "row", np.arange(n_rows, dtype=np.int64), "1", "row index")
+    for col, (values, units, long_name) in columns.items():
+        arr = np.asarray(values)
+        if arr.ndim != 1:
+            raise ValueError(f"table {name!r}: column {col!r} must be 1-D, got {arr.shape}")
+        if arr.dtype.kind == "b":
+            ds = write_mask(table, col, arr, {0: "false", 1: "true"}, long_name=long_name,
+                            dims=("row",))
+            ds.attrs["units"] = units
+        else:
+            write_array(table, col, arr, units=units, long_name=long_name, dims=("row",))
+    set_attrs(table, {"eqscan_kind": "table", "columns": list(columns), **(attrs or {})})
+    return table
+
+
+# ----------------------------------------------------------------------------- readers
+
+def _decode_attr(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    if isinstance(value, np.ndarray) and value.dtype.kind in "OS":
+        return [_decode_attr(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _read_attrs(obj: h5py.HLObject) -> dict[str, Any]:
+    return {k: _decode_attr(obj.attrs[k]) for k in obj.attrs if k not in _SCALE_ATTRS}
+
+
+def _dim_names(ds: h5py.Dataset) -> tuple[str, ...]:
+    return tuple(d[0].name.rsplit("/", 1)[-1] if len(d) else "" for d in ds.dims)
+
+
+def _read_dataset(ds: h5py.Dataset) -> np.ndarray:
+    if h5py.check_string_dtype(ds.dtype) is not None:
+        return np.asarray(ds.asstr()[()], dtype=object)
+    return np.asarray(ds[()])
+
+
+@contextlib.contextmanager
+def _opened(path_or_group: str | os.PathLike | h5py.Group) -> Iterator[h5py.Group]:
+    if isinstance(path_or_group, h5py.Group):
+        yield path_or_group
+        return
+    with h5py.File(path_or_group, "r") as h5:
+        yield h5
+
+
+def read_group(path_or_group: str | os.PathLike | h5py.Group, name: str = "/") -> dict:
+    """Read a group recursively into plain numpy/Python objects.
+
+    Returns ``{"attrs": {...}, "arrays": {name: ndarray}, "array_attrs": {name: {...,
+    "dims": (...)}}, "groups": {name: <same structure>}}``. Strings come back as ``str``;
+    masks stay uint8 (decode them with :func:`flag_meanings`).
+    """
+    with _opened(path_or_group) as root:
+        return _read(root[name])
+
+
+def _read(group: h5py.Group) -> dict:
+    out: dict[str, Any] = {"attrs": _read_attrs(group), "arrays": {}, "array_attrs": {},
+                           "groups": {}}
+    for key, obj in group.items():
+        if isinstance(obj, h5py.Group):
+            out["groups"][key] = _read(obj)
+        else:
+            out["arrays"][key] = _read_dataset(obj)
+            out["array_attrs"][key] = {**_read_attrs(obj), "dims": _dim_names(obj)}
+    return out

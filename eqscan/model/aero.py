@@ -1,0 +1,282 @@
+"""Smooth F-16 aerodynamics of NASA TP-1538 in the form of Eq. (9) of the paper.
+
+The coefficient build-up of the shared README (ΔCZq_lef in the q-term of Cz) is written
+once, in :func:`_build_up`, over table values evaluated either at scattered points
+(:func:`coefficients`) or on a tensor-product α–β grid (:func:`coefficients_on_grid`).
+Both return :class:`Coefficients`: the base coefficients C₀ and the rate derivatives, so
+that the total body-axis coefficients at nondimensional rates p̂ = pb/2V_e,
+q̂ = qc̄/2V_e, r̂ = rb/2V_e and speed ratio v = V/V_e are (Eq. 9)
+
+    Cx = Cx0 + Cxq q̂/v,   Cz = Cz0 + Czq q̂/v,   Cm = Cm0 + Cmq q̂/v,
+    Cy = Cy0 + (Cyp p̂ + Cyr r̂)/v,  Cl = Cl0 + (Clp p̂ + Clr r̂)/v,  Cn = Cn0 + (Cnp p̂ + Cnr r̂)/v.
+
+The c.g. transfer uses the *total* Cz and Cy (as the public simulators do), so it adds
+Czq(0.35 − x_cg) to Cmq and −Cy{p,r}(0.35 − x_cg)c̄/b to Cn{p,r}. Angles enter in radians
+(α, β) and degrees (controls δa, δe, δr and the flap δ_lef); the tables are in degrees.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from eqscan.model.spline import AxisBasis, smooth_clip, weights
+from eqscan.model.tables import TableSet
+
+#: Reference moment centre of the tables, fraction of c̄.
+X_CG_REF = 0.35
+LEF_MAX_DEG = 25.0
+AILERON_REF_DEG = 21.5
+RUDDER_REF_DEG = 30.0
+
+# Table groups by axes; each group is stacked and evaluated by one matrix product.
+_G3_DH1 = ("cx", "cz", "cm")                       # (ALPHA1, BETA1, DH1)
+_G3_DH2 = ("cn", "cl")                             # (ALPHA1, BETA1, DH2)
+_G2_A1 = ("cx_de0", "cz_de0", "cm_de0", "cn_de0", "cl_de0", "cy",
+          "dcy_r30", "dcn_r30", "dcl_r30", "dcy_a20", "dcn_a20", "dcl_a20")
+_G2_A2 = ("cx_lef", "cz_lef", "cm_lef", "cy_lef", "cn_lef", "cl_lef",
+          "cy_a20_lef", "cn_a20_lef", "cl_a20_lef")
+_G1_A1 = ("cxq", "czq", "cmq", "cyp", "cyr", "cnp", "cnr", "clp", "clr", "dcnb", "dclb", "dcm")
+_G1_A2 = ("dcxq_lef", "dczq_lef", "dcmq_lef", "dcyp_lef", "dcyr_lef",
+          "dcnp_lef", "dcnr_lef", "dclp_lef", "dclr_lef")
+
+#: Bits of :func:`range_flags`.
+FLAG_ALPHA = 1      # α outside the ALPHA1 axis (−20…90°): tables held C¹ (c1) or clamped
+FLAG_BETA = 2       # β outside ±30°
+FLAG_LEF_ALPHA = 4  # α > 45° with the flap off its 25° stop: LEF tables held beyond ALPHA2
+FLAG_CONTROL = 8    # |δe| > 25°, |δa| > 21.5° or |δr| > 30°: beyond the measured deflections
+
+
+class Coefficients(NamedTuple):
+    """Eq. (9): base coefficients C₀ and rate derivatives (per nondimensional rate)."""
+
+    Cx0: jax.Array
+    Cy0: jax.Array
+    Cz0: jax.Array
+    Cl0: jax.Array
+    Cm0: jax.Array
+    Cn0: jax.Array
+    Cxq: jax.Array
+    Czq: jax.Array
+    Cmq: jax.Array
+    Cyp: jax.Array
+    Cyr: jax.Array
+    Clp: jax.Array
+    Clr: jax.Array
+    Cnp: jax.Array
+    Cnr: jax.Array
+
+    def totals(self, p_hat, q_hat, r_hat, v=1.0):
+        """(Cx, Cy, Cz, Cl, Cm, Cn) at nondimensional rates and speed ratio v (Eq. 9)."""
+        return (self.Cx0 + self.Cxq * q_hat / v,
+                self.Cy0 + (self.Cyp * p_hat + self.Cyr * r_hat) / v,
+                self.Cz0 + self.Czq * q_hat / v,
+                self.Cl0 + (self.Clp * p_hat + self.Clr * r_hat) / v,
+                self.Cm0 + self.Cmq * q_hat / v,
+                self.Cn0 + (self.Cnp * p_hat + self.Cnr * r_hat) / v)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class AeroModel:
+    """Fitted TP-1538 tables, built once by :func:`build_aero` and passed to jitted code.
+
+    Each ``t_*`` array stacks the tables of one axis group along a leading table index.
+    ``lef_blend_deg`` is the half-width of the C¹ limit of δ_lef at 0 and 25° (0 = hard
+    clip, used by the linear mode).
+    """
+
+    alpha1: AxisBasis
+    alpha2: AxisBasis
+    beta1: AxisBasis
+    dh1: AxisBasis
+    dh2: AxisBasis
+    t3_dh1: jax.Array   # (3, 20, 19, 5)
+    t3_dh2: jax.Array   # (2, 20, 19, 3)
+    t2_a1: jax.Array    # (12, 20, 19)
+    t2_a2: jax.Array    # (9, 14, 19)
+    t1_a1: jax.Array    # (12, 20)
+    t1_a2: jax.Array    # (9, 14)
+    t_eta: jax.Array    # (5,)
+    lef_blend_deg: float = dataclasses.field(default=1.0, metadata=dict(static=True))
+
+    @property
+    def method(self) -> str:
+        return self.alpha1.method
+
+
+def build_aero(tables: TableSet, method: str = "c1", lef_blend_deg: float = 1.0) -> AeroModel:
+    """Fit every table of ``tables`` with ``method`` ("c1" default, or "linear").
+
+    Increments that combine tables on the same axes (rudder, aileron, the δe = 0 slices)
+    are formed on the nodes before fitting, which is exact since the fits are linear in
+    the data.
+    """
+    t, ax = tables.tables, tables.axes
+    i_de0_dh1 = int(np.flatnonzero(ax["DH1"] == 0.0)[0])
+    i_de0_dh2 = int(np.flatnonzero(ax["DH2"] == 0.0)[0])
+    derived = dict(t)
+    for c in ("cx", "cz", "cm"):
+        derived[f"{c}_de0"] = t[c][:, :, i_de0_dh1]
+    for c in ("cn", "cl"):
+        derived[f"{c}_de0"] = t[c][:, :, i_de0_dh2]
+    base0 = {"cy": t["cy"], "cn": derived["cn_de0"], "cl": derived["cl_de0"]}
+    for c in ("cy", "cn", "cl"):
+        derived[f"d{c}_r30"] = t[f"{c}_r30"] - base0[c]
+        derived[f"d{c}_a20"] = t[f"{c}_a20"] - base0[c]
+        # ΔC_a20,lef = C(a20, LEF 0) − C(LEF 0) − ΔC_a20; the ALPHA2 part is stored here,
+        # the ALPHA1 part −ΔC_a20 is added in the build-up.
+        derived[f"{c}_a20_lef"] = t[f"{c}_a20_lef"] - t[f"{c}_lef"]
+    stack = lambda keys: jnp.asarray(np.stack([derived[k] for k in keys]))
+    basis = lambda name: AxisBasis.build(ax[name], method)
+    return AeroModel(
+        alpha1=basis("ALPHA1"), alpha2=basis("ALPHA2"), beta1=basis("BETA1"),
+        dh1=basis("DH1"), dh2=basis("DH2"),
+        t3_dh1=stack(_G3_DH1), t3_dh2=stack(_G3_DH2), t2_a1=stack(_G2_A1),
+        t2_a2=stack(_G2_A2), t1_a1=stack(_G1_A1), t1_a2=stack(_G1_A2),
+        t_eta=jnp.asarray(t["eta_el"]),
+        lef_blend_deg=float(lef_blend_deg) if method == "c1" else 0.0)
+
+
+def lef_deflection_deg(aero: AeroModel, lef_cmd_deg: jax.Array) -> jax.Array:
+    """Flap deflection seen by the tables: the command limited to 0…25° (C¹ limit)."""
+    return smooth_clip(lef_cmd_deg, 0.0, LEF_MAX_DEG, aero.lef_blend_deg)
+
+
+# --- table evaluation: scattered points ---------------------------------------------------
+
+def _eval2_points(T, wa, wb):
+    """T (K, na, nb), wa (..., na), wb (..., nb) -> K arrays of shape (...)."""
+    K, na, nb = T.shape
+    tmp = (wa @ jnp.moveaxis(T, 0, 1).reshape(na, K * nb)).reshape(wa.shape[:-1] + (K, nb))
+    return jnp.moveaxis(jnp.sum(tmp * wb[..., None, :], axis=-1), -1, 0)
+
+
+def _eval3_points(T, wa, wb, wd):
+    K, na, nb, nd = T.shape
+    tmp = (wa @ jnp.moveaxis(T, 0, 1).reshape(na, K * nb * nd)).reshape(
+        wa.shape[:-1] + (K, nb, nd))
+    return jnp.moveaxis(jnp.einsum("...kbd,...b,...d->...k", tmp, wb, wd), -1, 0)
+
+
+def _table_values_points(aero: AeroModel, alpha_deg, beta_deg, de_deg):
+    shape = jnp.broadcast_shapes(jnp.shape(alpha_deg), jnp.shape(beta_deg), jnp.shape(de_deg))
+    alpha_deg, beta_deg, de_deg = (jnp.broadcast_to(a, shape) for a in (alpha_deg, beta_deg, de_deg))
+    wa1, wa2 = weights(aero.alpha1, alpha_deg), weights(aero.alpha2, alpha_deg)
+    wb = weights(aero.beta1, beta_deg)
+    wd1, wd2 = weights(aero.dh1, de_deg), weights(aero.dh2, de_deg)
+    vals = {}
+    vals.update(zip(_G3_DH1, _eval3_points(aero.t3_dh1, wa1, wb, wd1)))
+    vals.update(zip(_G3_DH2, _eval3_points(aero.t3_dh2, wa1, wb, wd2)))
+    vals.update(zip(_G2_A1, _eval2_points(aero.t2_a1, wa1, wb)))
+    vals.update(zip(_G2_A2, _eval2_points(aero.t2_a2, wa2, wb)))
+    vals.update(zip(_G1_A1, jnp.moveaxis(wa1 @ aero.t1_a1.T, -1, 0)))
+    vals.update(zip(_G1_A2, jnp.moveaxis(wa2 @ aero.t1_a2.T, -1, 0)))
+    vals["eta_el"] = wd1 @ aero.t_eta
+    return vals
+
+
+# --- table evaluation: tensor-product grid ------------------------------------------------
+
+def _eval2_grid(T, Wa, Wb):
+    """T (K, na, nb), Wa (Na, na), Wb (Nb, nb) -> K arrays (Na, Nb): W_a T W_bᵀ."""
+    return jnp.einsum("ia,kab,jb->kij", Wa, T, Wb)
+
+
+def _table_values_grid(aero: AeroModel, alpha_deg, beta_deg, de_deg):
+    """alpha_deg (Na,), beta_deg (Nb,), scalar de_deg -> values broadcastable to (Na, Nb)."""
+    Wa1, Wa2 = weights(aero.alpha1, alpha_deg), weights(aero.alpha2, alpha_deg)
+    Wb = weights(aero.beta1, beta_deg)
+    wd1, wd2 = weights(aero.dh1, de_deg), weights(aero.dh2, de_deg)
+    vals = {}
+    vals.update(zip(_G3_DH1, _eval2_grid(aero.t3_dh1 @ wd1, Wa1, Wb)))
+    vals.update(zip(_G3_DH2, _eval2_grid(aero.t3_dh2 @ wd2, Wa1, Wb)))
+    vals.update(zip(_G2_A1, _eval2_grid(aero.t2_a1, Wa1, Wb)))
+    vals.update(zip(_G2_A2, _eval2_grid(aero.t2_a2, Wa2, Wb)))
+    vals.update(zip(_G1_A1, (Wa1 @ aero.t1_a1.T).T[:, :, None]))
+    vals.update(zip(_G1_A2, (Wa2 @ aero.t1_a2.T).T[:, :, None]))
+    vals["eta_el"] = wd1 @ aero.t_eta
+    return vals
+
+
+# --- the build-up (README of the tables), written once ------------------------------------
+
+def _build_up(v, beta_deg, d_lef, d_a, d_r, x_cg, cbar_over_b) -> Coefficients:
+    arm = X_CG_REF - x_cg
+    Cz0 = v["cz"] + (v["cz_lef"] - v["cz_de0"]) * d_lef
+    Czq = v["czq"] + v["dczq_lef"] * d_lef
+    Cy0 = (v["cy"] + (v["cy_lef"] - v["cy"]) * d_lef
+           + (v["dcy_a20"] + (v["cy_a20_lef"] - v["dcy_a20"]) * d_lef) * d_a + v["dcy_r30"] * d_r)
+    Cyp = v["cyp"] + v["dcyp_lef"] * d_lef
+    Cyr = v["cyr"] + v["dcyr_lef"] * d_lef
+
+    def lateral(c, beta_term):
+        base = (v[c] + (v[f"{c}_lef"] - v[f"{c}_de0"]) * d_lef
+                + (v[f"d{c}_a20"] + (v[f"{c}_a20_lef"] - v[f"d{c}_a20"]) * d_lef) * d_a
+                + v[f"d{c}_r30"] * d_r + beta_term * beta_deg)
+        return base, v[f"{c}p"] + v[f"d{c}p_lef"] * d_lef, v[f"{c}r"] + v[f"d{c}r_lef"] * d_lef
+
+    Cl0, Clp, Clr = lateral("cl", v["dclb"])
+    Cn0, Cnp, Cnr = lateral("cn", v["dcnb"])
+    yaw_arm = arm * cbar_over_b
+    return Coefficients(
+        Cx0=v["cx"] + (v["cx_lef"] - v["cx_de0"]) * d_lef,
+        Cy0=Cy0, Cz0=Cz0, Cl0=Cl0,
+        Cm0=v["cm"] * v["eta_el"] + Cz0 * arm + (v["cm_lef"] - v["cm_de0"]) * d_lef + v["dcm"],
+        Cn0=Cn0 - Cy0 * yaw_arm,
+        Cxq=v["cxq"] + v["dcxq_lef"] * d_lef,
+        Czq=Czq,
+        Cmq=v["cmq"] + v["dcmq_lef"] * d_lef + Czq * arm,
+        Cyp=Cyp, Cyr=Cyr, Clp=Clp, Clr=Clr,
+        Cnp=Cnp - Cyp * yaw_arm, Cnr=Cnr - Cyr * yaw_arm)
+
+
+def _controls(aero, lef_cmd_deg, da_deg, dr_deg):
+    d_lef = 1.0 - lef_deflection_deg(aero, lef_cmd_deg) / LEF_MAX_DEG
+    return d_lef, da_deg / AILERON_REF_DEG, dr_deg / RUDDER_REF_DEG
+
+
+def coefficients(aero: AeroModel, alpha_rad, beta_rad, da_deg, de_deg, dr_deg, lef_cmd_deg,
+                 x_cg=X_CG_REF, cbar_over_b=3.4503 / 9.144) -> Coefficients:
+    """Eq. (9) coefficients at scattered points (all arguments broadcast together).
+
+    alpha_rad, beta_rad: aerodynamic angles (rad); da/de/dr_deg: aileron, elevator,
+    rudder (deg); lef_cmd_deg: flap command (deg), limited by :func:`lef_deflection_deg`;
+    x_cg: c.g. (fraction of c̄); cbar_over_b: c̄/b (1/A).
+    """
+    alpha_deg, beta_deg = jnp.rad2deg(alpha_rad), jnp.rad2deg(beta_rad)
+    vals = _table_values_points(aero, alpha_deg, beta_deg, de_deg)
+    return _build_up(vals, beta_deg, *_controls(aero, lef_cmd_deg, da_deg, dr_deg),
+                     x_cg, cbar_over_b)
+
+
+def coefficients_on_grid(aero: AeroModel, alpha_rad, beta_rad, da_deg, de_deg, dr_deg,
+                         lef_cmd_deg, x_cg=X_CG_REF, cbar_over_b=3.4503 / 9.144) -> Coefficients:
+    """Eq. (9) coefficients on the tensor grid alpha_rad (Na,) × beta_rad (Nb,).
+
+    Controls are scalars; lef_cmd_deg is scalar or (Na,) (a schedule in α). Fields come
+    out broadcastable to (Na, Nb): α-only ones (the rate derivatives) as (Na, 1).
+    """
+    alpha_deg, beta_deg = jnp.rad2deg(alpha_rad), jnp.rad2deg(beta_rad)
+    vals = _table_values_grid(aero, alpha_deg, beta_deg, de_deg)
+    lef = jnp.broadcast_to(lef_cmd_deg, alpha_deg.shape)[:, None]
+    return _build_up(vals, beta_deg[None, :], *_controls(aero, lef, da_deg, dr_deg),
+                     x_cg, cbar_over_b)
+
+
+def range_flags(aero: AeroModel, alpha_rad, beta_rad, lef_cmd_deg=LEF_MAX_DEG,
+                da_deg=0.0, de_deg=0.0, dr_deg=0.0) -> jax.Array:
+    """Bitmask (int32) of where the model leaves its tables: FLAG_* of this module."""
+    alpha_deg, beta_deg = jnp.rad2deg(alpha_rad), jnp.rad2deg(beta_rad)
+    a1, b1 = aero.alpha1.knots, aero.beta1.knots
+    flags = jnp.where((alpha_deg < a1[0]) | (alpha_deg > a1[-1]), FLAG_ALPHA, 0)
+    flags |= jnp.where((beta_deg < b1[0]) | (beta_deg > b1[-1]), FLAG_BETA, 0)
+    lef_off_stop = lef_deflection_deg(aero, lef_cmd_deg) < LEF_MAX_DEG
+    flags |= jnp.where((alpha_deg > aero.alpha2.knots[-1]) & lef_off_stop, FLAG_LEF_ALPHA, 0)
+    bad_ctl = ((jnp.abs(de_deg) > 25.0) | (jnp.abs(da_deg) > AILERON_REF_DEG)
+               | (jnp.abs(dr_deg) > RUDDER_REF_DEG))
+    return (flags | jnp.where(bad_ctl, FLAG_CONTROL, 0)).astype(jnp.int32)

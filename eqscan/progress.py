@@ -1,0 +1,109 @@
+"""Throttled progress lines for long runs: ``scan: 12/40 chunks  3.1 chunk/s  ETA 9 s``.
+
+Lives outside the numerical core; other modules take a plain ``progress(done, total)``
+callback, which :meth:`Progress.as_callback` provides.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from typing import TextIO
+
+
+def format_duration(seconds: float) -> str:
+    """``9 s``, ``3 min 20 s``, ``2 h 05 min``."""
+    s = int(round(max(seconds, 0.0)))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"
+
+
+def format_rate(per_second: float, unit: str) -> str:
+    """``3.1 chunk/s``, or ``20.0 s/chunk`` when slower than one per second."""
+    one = unit[:-1] if unit.endswith("s") and len(unit) > 1 else unit
+    if per_second >= 1.0:
+        return f"{per_second:.1f} {one}/s"
+    return f"{1.0 / per_second:.1f} s/{one}"
+
+
+class Progress:
+    """Progress of ``total`` items, printed at most once per ``min_interval_s`` (and always last).
+
+    Use as a context manager, calling :meth:`update` per item, or pass
+    :meth:`as_callback` to code that reports ``(done, total)``. Items marked with
+    :meth:`resumed` (loaded from a checkpoint) count towards the position, not the rate.
+    """
+
+    def __init__(self, total: int, label: str, *, quiet: bool = False,
+                 stream: TextIO | None = None, unit: str = "chunks",
+                 min_interval_s: float = 0.25, clock: Callable[[], float] = time.monotonic):
+        self.total, self.label, self.unit, self.quiet = int(total), label, unit, quiet
+        self.stream = sys.stderr if stream is None else stream
+        self.n = 0
+        self._clock, self._min_interval = clock, min_interval_s
+        self._t0 = clock()
+        self._n0 = 0            # position at which rate measurement starts
+        self._last_print: float | None = None
+        self._printed_n: int | None = None
+
+    # -- reporting
+    def update(self, n: int = 1) -> None:
+        """``n`` more items are done."""
+        self._set(self.n + n)
+
+    def resumed(self, n: int) -> None:
+        """``n`` items were already done before this run (excluded from the rate)."""
+        self.n = self._n0 = self.n + n
+        self._t0 = self._clock()
+        self._maybe_print()
+
+    def as_callback(self) -> Callable[[int, int], None]:
+        """A ``progress(done, total)`` callback feeding this object."""
+        def callback(done: int, total: int) -> None:
+            self.total = int(total)
+            self._set(int(done))
+        return callback
+
+    def _set(self, n: int) -> None:
+        self.n = n
+        self._maybe_print()
+
+    # -- formatting
+    def line(self) -> str:
+        """The current progress line (without newline)."""
+        parts = [f"{self.label}: {self.n}/{self.total} {self.unit}"]
+        elapsed = self._clock() - self._t0
+        counted = self.n - self._n0
+        if counted > 0 and elapsed > 0:
+            rate = counted / elapsed
+            parts.append(format_rate(rate, self.unit))
+            if self.n >= self.total:
+                parts.append(f"done in {format_duration(elapsed)}")
+            else:
+                parts.append(f"ETA {format_duration((self.total - self.n) / rate)}")
+        return "  ".join(parts)
+
+    def _maybe_print(self, force: bool = False) -> None:
+        if self.quiet:
+            return
+        now = self._clock()
+        last = self.n >= self.total
+        due = self._last_print is None or now - self._last_print >= self._min_interval
+        if (force or last or due) and self._printed_n != self.n:
+            self.stream.write(self.line() + "\n")
+            self.stream.flush()
+            self._last_print, self._printed_n = now, self.n
+
+    def close(self) -> None:
+        """Print the final state if it has not been printed yet."""
+        self._maybe_print(force=True)
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,34 @@
+"""Shared fixtures: the TP-1538 tables (read from ../shared or $EQSCAN_AERODATA) and fits."""
+
+import numpy as np
+import pytest
+
+import eqscan  # noqa: F401  (enables float64)
+from eqscan.model.aero import build_aero
+from eqscan.model.aircraft import Aircraft
+from eqscan.model.tables import load_tables
+
+
+@pytest.fixture(scope="session")
+def tables():
+    return load_tables()
+
+
+@pytest.fixture(scope="session")
+def aero(tables):
+    return build_aero(tables, "c1")
+
+
+@pytest.fixture(scope="session")
+def aero_linear(tables):
+    return build_aero(tables, "linear")
+
+
+@pytest.fixture(scope="session")
+def aircraft():
+    return Aircraft()
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)

@@ -1,0 +1,94 @@
+"""Coefficient build-up: against an independent NumPy/SciPy transcription of the README,
+grid path = point path, range flags, autodiff = finite differences."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.interpolate import RegularGridInterpolator
+
+from eqscan.model.aero import (FLAG_ALPHA, FLAG_BETA, FLAG_LEF_ALPHA, coefficients,
+                               coefficients_on_grid, range_flags)
+from eqscan.model.tables import TABLE_SPECS
+
+
+def _reference_totals(tables, alpha, beta, de, da, dr, lef, p, q, r, V, x_cg, b=9.144, c=3.450336):
+    """The README's build-up, written out with SciPy's clamped multilinear lookup."""
+    def lookup(key, *x):
+        axes = [tables.axes[a] for a in TABLE_SPECS[key][1]]
+        pts = [np.clip(xi, ax[0], ax[-1]) for xi, ax in zip(x, axes)]
+        return RegularGridInterpolator(axes, tables.tables[key])(np.stack(pts, -1))
+    d_lef = 1 - np.clip(lef, 0, 25) / 25
+    a2 = np.minimum(alpha, 45.0)
+    cq, bp = c / (2 * V), b / (2 * V)
+    base0 = {k: lookup(k, alpha, beta, 0 * de) for k in ("cx", "cz", "cm", "cn", "cl")}
+    base0["cy"] = lookup("cy", alpha, beta)
+    d = lambda k: lookup(f"{k}_lef", a2, beta) - base0[k]
+    da20 = {k: lookup(f"{k}_a20", alpha, beta) - base0[k] for k in ("cy", "cn", "cl")}
+    da20lef = {k: lookup(f"{k}_a20_lef", a2, beta) - lookup(f"{k}_lef", a2, beta) - da20[k]
+               for k in ("cy", "cn", "cl")}
+    dr30 = {k: lookup(f"{k}_r30", alpha, beta) - base0[k] for k in ("cy", "cn", "cl")}
+    one = lambda k, x: lookup(k, x)
+    Cx = lookup("cx", alpha, beta, de) + d("cx") * d_lef + cq * (one("cxq", alpha) + one("dcxq_lef", a2) * d_lef) * q
+    Cz = lookup("cz", alpha, beta, de) + d("cz") * d_lef + cq * (one("czq", alpha) + one("dczq_lef", a2) * d_lef) * q
+    Cm = (lookup("cm", alpha, beta, de) * one("eta_el", de) + Cz * (0.35 - x_cg) + d("cm") * d_lef
+          + cq * (one("cmq", alpha) + one("dcmq_lef", a2) * d_lef) * q + one("dcm", alpha))
+    Cy = (base0["cy"] + d("cy") * d_lef + (da20["cy"] + da20lef["cy"] * d_lef) * da / 21.5 + dr30["cy"] * dr / 30
+          + bp * ((one("cyr", alpha) + one("dcyr_lef", a2) * d_lef) * r + (one("cyp", alpha) + one("dcyp_lef", a2) * d_lef) * p))
+    Cn = (lookup("cn", alpha, beta, de) + d("cn") * d_lef - Cy * (0.35 - x_cg) * c / b
+          + (da20["cn"] + da20lef["cn"] * d_lef) * da / 21.5 + dr30["cn"] * dr / 30
+          + bp * ((one("cnr", alpha) + one("dcnr_lef", a2) * d_lef) * r + (one("cnp", alpha) + one("dcnp_lef", a2) * d_lef) * p)
+          + one("dcnb", alpha) * beta)
+    Cl = (lookup("cl", alpha, beta, de) + d("cl") * d_lef
+          + (da20["cl"] + da20lef["cl"] * d_lef) * da / 21.5 + dr30["cl"] * dr / 30
+          + bp * ((one("clr", alpha) + one("dclr_lef", a2) * d_lef) * r + (one("clp", alpha) + one("dclp_lef", a2) * d_lef) * p)
+          + one("dclb", alpha) * beta)
+    return Cx, Cy, Cz, Cl, Cm, Cn
+
+
+def test_build_up_matches_independent_transcription(tables, aero_linear, rng):
+    n = 300
+    alpha, beta = rng.uniform(-20, 90, n), rng.uniform(-30, 30, n)
+    de, da, dr = rng.uniform(-25, 25, n), rng.uniform(-21.5, 21.5, n), rng.uniform(-30, 30, n)
+    lef = rng.uniform(-5, 30, n)
+    p, q, r = rng.uniform(-1, 1, (3, n))
+    V, x_cg = rng.uniform(50, 200, n), 0.3
+    ref = _reference_totals(tables, alpha, beta, de, da, dr, lef, p, q, r, V, x_cg)
+    c = coefficients(aero_linear, np.deg2rad(alpha), np.deg2rad(beta), da, de, dr, lef, x_cg,
+                     3.450336 / 9.144)
+    got = c.totals(p * 9.144 / (2 * V), q * 3.450336 / (2 * V), r * 9.144 / (2 * V))
+    for name, g, e in zip("x y z l m n".split(), got, ref):
+        np.testing.assert_allclose(g, e, atol=1e-12, err_msg=f"C{name}")
+
+
+def test_grid_path_equals_point_path(aero, rng):
+    alpha = jnp.deg2rad(jnp.linspace(-25, 95, 61))
+    beta = jnp.deg2rad(jnp.linspace(-33, 33, 23))
+    lef = 1.38 * jnp.rad2deg(alpha) + 1.45
+    grid = coefficients_on_grid(aero, alpha, beta, 3.0, -7.0, 5.0, lef, 0.31, 0.377)
+    A, B = jnp.meshgrid(alpha, beta, indexing="ij")
+    pts = coefficients(aero, A, B, 3.0, -7.0, 5.0, 1.38 * jnp.rad2deg(A) + 1.45, 0.31, 0.377)
+    for g, p in zip(grid, pts):
+        np.testing.assert_allclose(jnp.broadcast_to(g, A.shape), p, atol=1e-13)
+
+
+def test_range_flags(aero):
+    a = jnp.deg2rad(jnp.array([10.0, 95.0, 50.0, 50.0]))
+    b = jnp.deg2rad(jnp.array([0.0, 0.0, 31.0, 0.0]))
+    lef = jnp.array([15.0, 30.0, 30.0, 10.0])
+    f = np.asarray(range_flags(aero, a, b, lef))
+    assert f.tolist() == [0, FLAG_ALPHA, FLAG_BETA, FLAG_LEF_ALPHA]
+
+
+def test_jacfwd_equals_jacrev_and_finite_differences(aero, rng):
+    def f(z):
+        c = coefficients(aero, z[0], z[1], z[2], z[3], z[4], z[5])
+        return jnp.stack(c.totals(0.01, 0.02, -0.01))
+    for _ in range(5):
+        z = jnp.array([np.deg2rad(rng.uniform(-15, 85)), np.deg2rad(rng.uniform(-28, 28)),
+                       rng.uniform(-20, 20), rng.uniform(-20, 20), rng.uniform(-25, 25),
+                       rng.uniform(2, 23)])
+        jf, jr = jax.jacfwd(f)(z), jax.jacrev(f)(z)
+        np.testing.assert_allclose(jf, jr, rtol=1e-12, atol=1e-14)
+        h = 1e-6
+        fd = jnp.stack([(f(z + h * e) - f(z - h * e)) / (2 * h) for e in jnp.eye(6)], axis=1)
+        np.testing.assert_allclose(jf, fd, rtol=1e-5, atol=1e-7)
