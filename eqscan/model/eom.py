@@ -21,6 +21,7 @@ The equations are derived from the flat-earth rigid-body equations (see
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -88,10 +89,13 @@ def rhs(aero: AeroModel, P: NondimParams, x, u: Controls, C_T, C_W=None):
 
     C_W defaults to P.C_W (the weight coefficient the groups were made for).
     """
-    C_W = P.C_W if C_W is None else C_W
+    return _rhs(P, x, body_coefficients(aero, P, x, u), C_T, P.C_W if C_W is None else C_W)
+
+
+def _rhs(P: NondimParams, x, coef, C_T, C_W):
     v, alpha, beta, p, q, r, lef_cmd, lef, theta, phi = (x[i] for i in range(10))
     A, mu = P.A, P.mu
-    Cx, Cy, Cz, Cl, Cm, Cn = body_coefficients(aero, P, x, u)
+    Cx, Cy, Cz, Cl, Cm, Cn = coef
     aero_V, aero_n, aero_s = wind_projections(alpha, beta, Cx, Cy, Cz)
     thr_V, thr_n, thr_s = wind_projections(alpha, beta, C_T, 0.0, 0.0)
     g_V, g_n, g_s = gravity_terms(alpha, beta, theta, phi)
@@ -109,6 +113,31 @@ def rhs(aero: AeroModel, P: NondimParams, x, u: Controls, C_T, C_W=None):
     phi_dot = (p + (A * q * jnp.sin(phi) + r * jnp.cos(phi)) * jnp.tan(theta)) / A
     return jnp.stack([v_dot, alpha_dot, beta_dot, p_dot, q_dot, r_dot,
                       lef_cmd_dot, lef_dot, theta_dot, phi_dot])
+
+
+def rhs_speed_balanced(aero: AeroModel, P: NondimParams, x, u: Controls, C_W=None):
+    """(dx/dt̂, C_T) with C_T chosen so that v̇ = 0 (Eq. 1 solved for the thrust).
+
+    From Eq. (1) = 0: C_T cosα cosβ = −v² (C·e_V) − C_W (g_b·e_V).
+    With v = 1 this is the paper's elimination of C_T; at C_W = 0 it gives
+    C_T = −(Cx + Cy tanβ/cosα + Cz tanα) and Eqs. (10), (11) in the α, β rows.
+    """
+    C_W = P.C_W if C_W is None else C_W
+    coef = body_coefficients(aero, P, x, u)
+    v, alpha, beta, theta, phi = x[0], x[1], x[2], x[8], x[9]
+    aero_V = wind_projections(alpha, beta, *coef[:3])[0]
+    g_V = gravity_terms(alpha, beta, theta, phi)[0]
+    C_T = -(v**2 * aero_V + C_W * g_V) / (jnp.cos(alpha) * jnp.cos(beta))
+    return _rhs(P, x, coef, C_T, C_W), C_T
+
+
+def static_lef(P: NondimParams) -> NondimParams:
+    """Groups with unit LEF times: for equilibrium residuals, which do not depend on them.
+
+    The Eq. (7) rows become δ_lc − k2 α and δ_lc + k5 − δ_l: O(1) at every C_W (the true
+    times k̂ = k·2V_e/c̄ grow without bound as C_W → 0).
+    """
+    return dataclasses.replace(P, k1=0.0, k3=1.0, k6=1.0)
 
 
 def lef_equilibrium_deg(P: NondimParams, alpha_rad):

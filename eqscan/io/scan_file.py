@@ -1,0 +1,146 @@
+"""HDF5 layout of the zero-gravity scan (group ``/scan``), written and read back.
+
+::
+
+    /scan                       attrs: n_controls, sweep_keys (JSON), grid settings
+      alpha_deg (alpha_deg)     dimension scale, deg
+      beta_deg (beta_deg)       dimension scale, deg
+      root (root)               1, 2: p₁ = (−L2 + √Δ)/2L1, p₂ = (−L2 − √Δ)/2L1
+      control (control)         index of the control vector (sweep points × controls)
+      da_deg, de_deg, dr_deg (control)
+      sweep_<key> (control)     value of each --sweep key at that control index
+      sigma_q, sigma_r, p_hat, q_hat, r_hat (control, root, alpha_deg, beta_deg)
+      delta (control, alpha_deg, beta_deg)      L2² − 4 L1 L3
+      flags (control, root, alpha_deg, beta_deg) uint8 bit mask (flag_masks/flag_meanings)
+      equilibria/               one row per equilibrium, dimension ``equilibrium``
+        control_index, root, label, alpha_deg, beta_deg, p_hat, q_hat, r_hat,
+        lef_cmd_deg, lef_deg, C_T, residual, delta, n_unstable, stable, symmetric,
+        range_flags, eig_real (equilibrium, mode), eig_imag (equilibrium, mode)
+
+Fields are NaN exactly where ``flags`` has an unusable bit (no real root, singular,
+non-finite); the grid fields are absent when the scan ran with store_fields = false.
+"""
+
+from __future__ import annotations
+
+import json
+import string
+
+import h5py
+import numpy as np
+
+from eqscan.io.hdf5 import make_dimension, write_array, write_mask
+from eqscan.scan.grid import FLAG_MEANINGS
+
+_STATE_COLUMNS = (("alpha_deg", "deg", "angle of attack"), ("beta_deg", "deg", "sideslip"),
+                  ("p_hat", "1", "roll rate pb/2V_e"), ("q_hat", "1", "pitch rate qc/2V_e"),
+                  ("r_hat", "1", "yaw rate rb/2V_e"), ("lef_cmd_deg", "deg", "flap command"),
+                  ("lef_deg", "deg", "leading-edge flap"))
+
+
+def equilibrium_labels(eq: dict) -> np.ndarray:
+    """Letters A, B, C, … per control index, by increasing α (symmetric states: 'S1', …)."""
+    labels = np.empty(len(eq["root"]), dtype=object)
+    for k in np.unique(eq["control_index"]):
+        rows = np.flatnonzero(eq["control_index"] == k)
+        rows = rows[np.argsort(eq["y"][rows, 0], kind="stable")]
+        n_sym = n_asym = 0
+        for i in rows:
+            if eq["symmetric"][i]:
+                n_sym += 1
+                labels[i] = f"S{n_sym}"
+            else:
+                labels[i] = _letters(n_asym)
+                n_asym += 1
+    return labels
+
+
+def _letters(n: int) -> str:
+    s = ""
+    n += 1
+    while n:
+        n, r = divmod(n - 1, 26)
+        s = string.ascii_uppercase[r] + s
+    return s
+
+
+def write_scan(root: h5py.Group, alpha_deg, beta_deg, controls: np.ndarray,
+               sweep: dict[str, np.ndarray], fields: dict[str, np.ndarray] | None,
+               eq: dict, attrs: dict) -> h5py.Group:
+    """Write the scan group. controls (K, 3); sweep key -> (K,) values; fields stacked on K."""
+    g = root.create_group("scan")
+    make_dimension(g, "alpha_deg", alpha_deg, "deg", "angle of attack")
+    make_dimension(g, "beta_deg", beta_deg, "deg", "sideslip angle")
+    make_dimension(g, "root", np.array([1, 2], np.int8), "1", "root of Eq. (18)")
+    K = controls.shape[0]
+    make_dimension(g, "control", np.arange(K), "1", "control vector index")
+    for i, name in enumerate(("da_deg", "de_deg", "dr_deg")):
+        write_array(g, name, controls[:, i], units="deg", long_name=name[:2] + " deflection",
+                    dims=("control",))
+    for key, values in sweep.items():
+        write_array(g, f"sweep_{key}", np.asarray(values, float), units="",
+                    long_name=f"swept value of {key}", dims=("control",))
+    g.attrs["sweep_keys"] = json.dumps(list(sweep))
+    for k, v in attrs.items():
+        g.attrs[k] = v
+    if fields:
+        dims4 = ("control", "root", "alpha_deg", "beta_deg")
+        meta = {"sigma_q": ("1", "sigma_q = dq/dt (Eq. 5, Eq. 22)"),
+                "sigma_r": ("1", "sigma_r = dr/dt (Eq. 6, Eq. 22)"),
+                "p_hat": ("1", "root p of Eq. (18)"), "q_hat": ("1", "q from Eq. (12)"),
+                "r_hat": ("1", "r from Eq. (12)")}
+        for name, (units, long_name) in meta.items():
+            write_array(g, name, fields[name], units=units, long_name=long_name, dims=dims4,
+                        compression="gzip")
+        write_array(g, "delta", fields["delta"][:, 0] if fields["delta"].ndim == 4 else fields["delta"],
+                    units="1", long_name="discriminant L2^2 - 4 L1 L3",
+                    dims=("control", "alpha_deg", "beta_deg"), compression="gzip")
+        ds = write_array(g, "flags", fields["flags"], units="1", long_name="field flags (bit mask)",
+                         dims=dims4, compression="gzip")
+        masks = sorted(k for k in FLAG_MEANINGS if k)
+        ds.attrs["flag_masks"] = np.asarray(masks, np.uint8)
+        ds.attrs["flag_meanings"] = " ".join(FLAG_MEANINGS[m] for m in masks)
+    _write_equilibria(g, eq)
+    return g
+
+
+def _write_equilibria(g: h5py.Group, eq: dict) -> None:
+    e = g.create_group("equilibria")
+    n = len(eq["root"])
+    make_dimension(e, "equilibrium", np.arange(n), "1", "equilibrium index")
+    make_dimension(e, "mode", np.arange(eq["eigenvalues"].shape[1]), "1", "eigenvalue index")
+    write_array(e, "control_index", eq["control_index"], units="1",
+                long_name="control vector index", dims=("equilibrium",))
+    write_array(e, "root", eq["root"], units="1", long_name="root of Eq. (18), 1 or 2",
+                dims=("equilibrium",))
+    e.create_dataset("label", data=np.asarray(equilibrium_labels(eq), dtype=h5py.string_dtype()))
+    y = eq["y"].copy()
+    y[:, :2] = np.rad2deg(y[:, :2])
+    for j, (name, units, long_name) in enumerate(_STATE_COLUMNS):
+        write_array(e, name, y[:, j], units=units, long_name=long_name, dims=("equilibrium",))
+    cols = {"C_T": ("1", "thrust coefficient T/(0.5 rho V_e^2 S)"),
+            "residual": ("1", "max residual of the 7th-order system"),
+            "delta": ("1", "discriminant of Eq. (18)"),
+            "n_unstable": ("1", "eigenvalues with positive real part"),
+            "range_flags": ("1", "eqscan.model.aero range flags (bit mask)")}
+    for name, (units, long_name) in cols.items():
+        write_array(e, name, eq[name], units=units, long_name=long_name, dims=("equilibrium",))
+    for name in ("stable", "symmetric"):
+        write_mask(e, name, eq[name], {0: "false", 1: "true"}, dims=("equilibrium",))
+    for part in ("real", "imag"):
+        write_array(e, f"eig_{part}", getattr(eq["eigenvalues"], part), units="1/t_hat",
+                    long_name=f"{part} part of the 7th-order eigenvalues (time c/2V_ref)",
+                    dims=("equilibrium", "mode"))
+
+
+def read_equilibria(path_or_group) -> dict[str, np.ndarray]:
+    """The /scan/equilibria table as a dict of arrays (labels decoded)."""
+    def read(g):
+        e = g["scan/equilibria"] if "scan" in g else g["equilibria"]
+        out = {k: e[k][()] for k in e.keys()}
+        out["label"] = np.array([s.decode() if isinstance(s, bytes) else s for s in out["label"]])
+        return out
+    if isinstance(path_or_group, h5py.Group):
+        return read(path_or_group)
+    with h5py.File(path_or_group, "r") as f:
+        return read(f)

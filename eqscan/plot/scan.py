@@ -1,0 +1,57 @@
+"""The paper's Fig. 1 from a result file: zero contours of σ_q (solid) and σ_r (dotted)
+in the α–β plane, Δ < 0 shaded, equilibria marked and labelled, one panel per root."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from eqscan.io.scan_file import read_equilibria  # noqa: E402
+
+FLAG_NO_ROOT = 1
+
+
+def plot_fig1(h5_path, out_png, control_index: int = 0, window_deg=None) -> Path:
+    """Draw Fig. 1 for one control vector; ``window_deg`` = (α0, α1, β0, β1) zooms."""
+    with h5py.File(h5_path, "r") as f:
+        g = f["scan"]
+        if "sigma_q" not in g:
+            raise ValueError(f"{h5_path}: /scan has no grid fields (scan.store_fields = false)")
+        a, b = g["alpha_deg"][()], g["beta_deg"][()]
+        sq, sr = g["sigma_q"][control_index], g["sigma_r"][control_index]
+        flags = g["flags"][control_index]
+        u = [g[n][control_index] for n in ("da_deg", "de_deg", "dr_deg")]
+    eq = read_equilibria(h5_path)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.2), sharey=True, constrained_layout=True)
+    for r, ax in enumerate(axes):
+        no_root = (flags[r] & FLAG_NO_ROOT) != 0
+        ax.contourf(b, a, no_root.astype(float), levels=[0.5, 1.5], colors=["0.85"])
+        ax.contour(b, a, sq[r], levels=[0.0], colors="k", linewidths=1.0, linestyles="solid")
+        ax.contour(b, a, sr[r], levels=[0.0], colors="tab:blue", linewidths=1.2,
+                   linestyles="dotted")
+        rows = np.flatnonzero((eq["control_index"] == control_index) & (eq["root"] == r + 1))
+        for i in rows:
+            ax.plot(eq["beta_deg"][i], eq["alpha_deg"][i], "o", ms=7, mfc="none",
+                    mec="tab:red" if eq["stable"][i] == 0 else "tab:green", mew=2)
+            ax.annotate(eq["label"][i], (eq["beta_deg"][i], eq["alpha_deg"][i]),
+                        xytext=(5, 5), textcoords="offset points", color="tab:red",
+                        fontweight="bold")
+        ax.set_title(f"root p{r + 1}: σ_q = 0 (solid), σ_r = 0 (dotted), Δ < 0 shaded")
+        ax.set_xlabel("β (deg)")
+        if window_deg is not None:
+            ax.set_ylim(window_deg[0], window_deg[1])
+            ax.set_xlim(window_deg[2], window_deg[3])
+    axes[0].set_ylabel("α (deg)")
+    fig.suptitle(f"Zero-gravity equilibria, u = (δa, δe, δr) = ({u[0]:g}, {u[1]:g}, {u[2]:g}) deg;"
+                 " circles: equilibria (green stable, red unstable)")
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=130)
+    plt.close(fig)
+    return out_png

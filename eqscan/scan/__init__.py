@@ -1,0 +1,1 @@
+"""The zero-gravity α–β scan: reduced model (Eqs. 10–22), grid fields, seeds, refinement."""

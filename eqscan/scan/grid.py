@@ -1,0 +1,130 @@
+"""Chunked evaluation of the reduced-model fields over dense α–β grids, with flags.
+
+The grid is a tensor product of α (rows) and β (columns) in degrees. It is processed in
+blocks of ``chunk_rows`` α-rows (each block one compiled call, the last block padded so
+nothing recompiles), vmapped over the control vectors, so memory is bounded by the block
+whatever the grid size. Each block returns the fields of its rows and its crossing cells
+(the block carries one extra row so that cells across block borders are seen once).
+
+Flags (uint8 bit mask per grid point and root) say why a field value is not usable:
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Iterator
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from eqscan._settings import check_settings, setting
+from eqscan.model.aero import AeroModel, range_flags
+from eqscan.model.aircraft import NondimParams
+from eqscan.model.eom import Controls, lef_equilibrium_deg
+from eqscan.scan.reduced import reduced_on_grid
+
+FLAG_NO_ROOT = 1        # Δ < 0: no real root p of Eq. (18)
+FLAG_SINGULAR = 2       # |D|, |E| or |L1| vanishing (Eqs. 13-17, 18 ill-conditioned)
+FLAG_COS_ALPHA = 4      # |cos α| < 1e-3: C_T = −(Cx + Cy tanβ/cosα + Cz tanα) unbounded
+FLAG_OUT_OF_TABLE = 8   # α or β outside the tables (held C¹), see eqscan.model.aero.range_flags
+FLAG_NONFINITE = 16     # anything non-finite left (should never be set)
+FLAG_MEANINGS = {0: "ok", FLAG_NO_ROOT: "no_real_root", FLAG_SINGULAR: "singular_denominator",
+                 FLAG_COS_ALPHA: "cos_alpha_near_zero", FLAG_OUT_OF_TABLE: "outside_tables",
+                 FLAG_NONFINITE: "non_finite"}
+UNUSABLE = FLAG_NO_ROOT | FLAG_SINGULAR | FLAG_NONFINITE
+__doc__ += "\n".join(f"  {k:3d} {v}" for k, v in FLAG_MEANINGS.items() if k)
+
+
+@dataclasses.dataclass(frozen=True)
+class GridSettings:
+    """The α–β grid (deg) and its blocking."""
+
+    alpha_min_deg: float = setting(-20.0, lo=-90.0, hi=180.0, unit="deg")
+    alpha_max_deg: float = setting(90.0, lo=-90.0, hi=180.0, unit="deg")
+    beta_min_deg: float = setting(-30.0, lo=-89.0, hi=89.0, unit="deg")
+    beta_max_deg: float = setting(30.0, lo=-89.0, hi=89.0, unit="deg")
+    step_deg: float = setting(0.1, lo=1e-4, hi=10.0, unit="deg")
+    chunk_rows: int = setting(64, lo=1, hi=100000, doc="α-rows per compiled block")
+
+    def __post_init__(self):
+        check_settings(self, "scan.grid.")
+        from eqscan._settings import ConfigError
+        if self.alpha_max_deg <= self.alpha_min_deg:
+            raise ConfigError(f"scan.grid.alpha_max_deg = {self.alpha_max_deg}: must exceed "
+                              f"alpha_min_deg = {self.alpha_min_deg}")
+        if self.beta_max_deg <= self.beta_min_deg:
+            raise ConfigError(f"scan.grid.beta_max_deg = {self.beta_max_deg}: must exceed "
+                              f"beta_min_deg = {self.beta_min_deg}")
+
+    def axes_deg(self) -> tuple[np.ndarray, np.ndarray]:
+        """α (Na,) and β (Nb,) in degrees, both ends included (step rounded to fit)."""
+        def axis(lo, hi):
+            n = int(round((hi - lo) / self.step_deg)) + 1
+            return np.linspace(lo, hi, n)
+        return axis(self.alpha_min_deg, self.alpha_max_deg), axis(self.beta_min_deg, self.beta_max_deg)
+
+
+def _flags(aero, P, f, alpha, beta):
+    """uint8 flags (2, Na, Nb) for the two roots."""
+    tiny = 1e-10
+    sing = ((jnp.abs(f.D) < tiny * 2 * P.mu) | (jnp.abs(f.E) < tiny * 2 * P.mu / P.A)
+            | (jnp.abs(f.L1) < 1e-300))
+    base = jnp.where(f.delta < 0, FLAG_NO_ROOT, 0) | jnp.where(sing, FLAG_SINGULAR, 0)
+    base |= jnp.where(jnp.abs(jnp.cos(alpha))[:, None] < 1e-3, FLAG_COS_ALPHA, 0)
+    lef = lef_equilibrium_deg(P, alpha)[1][:, None]
+    out = range_flags(aero, alpha[:, None], beta[None, :], lef) & 3
+    base |= jnp.where(out != 0, FLAG_OUT_OF_TABLE, 0)
+    finite = jnp.isfinite(f.sigma_q) & jnp.isfinite(f.sigma_r) & jnp.isfinite(f.p)
+    flags = base[None] | jnp.where(finite, 0, FLAG_NONFINITE)
+    return flags.astype(jnp.uint8)
+
+
+def _sign_change(s, ok):
+    """Cells (n-1, m-1) whose usable corners include both signs (≥ 2 usable corners)."""
+    corners = [(s[:-1, :-1], ok[:-1, :-1]), (s[1:, :-1], ok[1:, :-1]),
+               (s[:-1, 1:], ok[:-1, 1:]), (s[1:, 1:], ok[1:, 1:])]
+    lo = jnp.min(jnp.stack([jnp.where(o, v, jnp.inf) for v, o in corners]), axis=0)
+    hi = jnp.max(jnp.stack([jnp.where(o, v, -jnp.inf) for v, o in corners]), axis=0)
+    n_ok = sum(o.astype(jnp.int32) for _, o in corners)
+    return (lo <= 0) & (hi >= 0) & (n_ok >= 2)
+
+
+def block_fields(aero: AeroModel, P: NondimParams, alpha_rad, beta_rad, u: Controls):
+    """Fields of one block: sigma_q, sigma_r, p (2, n, Nb), delta (n, Nb), flags (2, n, Nb),
+    and crossing cells (2, n-1, Nb-1): both σ change sign over the cell's usable corners."""
+    f = reduced_on_grid(aero, P, alpha_rad, beta_rad, u)
+    flags = _flags(aero, P, f, alpha_rad, beta_rad)
+    usable = (flags & UNUSABLE) == 0
+    nan = jnp.nan
+    sq = jnp.where(usable, f.sigma_q, nan)
+    sr = jnp.where(usable, f.sigma_r, nan)
+    p = jnp.where(usable, f.p, nan)
+    cells = jax.vmap(lambda a, b, o: _sign_change(a, o) & _sign_change(b, o))(sq, sr, usable)
+    return dict(sigma_q=sq, sigma_r=sr, p_hat=p, q_hat=jnp.where(usable, f.q, nan),
+                r_hat=jnp.where(usable, f.r, nan), delta=f.delta, flags=flags, cells=cells)
+
+
+def make_block_fn(aero: AeroModel, P: NondimParams):
+    """Jitted block evaluator vmapped over control vectors U (K, 3): fields gain axis 0 = K."""
+    def one(alpha_rad, beta_rad, u3):
+        return block_fields(aero, P, alpha_rad, beta_rad, Controls(u3[0], u3[1], u3[2]))
+    return jax.jit(jax.vmap(one, in_axes=(None, None, 0)))
+
+
+def iter_blocks(n_alpha: int, chunk_rows: int) -> Iterator[tuple[int, int]]:
+    """(start, stop) row ranges of the blocks; cells of a block are rows start…stop−1."""
+    for start in range(0, max(n_alpha - 1, 1), chunk_rows):
+        yield start, min(start + chunk_rows, n_alpha - 1)
+
+
+def evaluate_block(block_fn, alpha_deg: np.ndarray, beta_rad, U, start: int, stop: int,
+                   chunk_rows: int) -> dict[str, np.ndarray]:
+    """Evaluate rows start…stop (inclusive, one overlap row) padded to chunk_rows + 1."""
+    rows = alpha_deg[start:stop + 1]
+    padded = np.concatenate([rows, np.full(chunk_rows + 1 - rows.size, rows[-1])])
+    out = block_fn(jnp.deg2rad(jnp.asarray(padded)), beta_rad, U)
+    n = stop - start
+    res = {k: np.asarray(v)[..., :n + 1, :] for k, v in out.items() if k != "cells"}
+    res["cells"] = np.asarray(out["cells"])[..., :n, :]
+    return res
