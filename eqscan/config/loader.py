@@ -101,6 +101,9 @@ def _coerce(value: Any, tp: Any) -> Any:
         return value
     if tp is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
+    if (typing.get_origin(tp) is tuple and isinstance(value, (int, float))
+            and not isinstance(value, bool) and typing.get_args(tp)[-1:] == (Ellipsis,)):
+        return (_coerce(value, typing.get_args(tp)[0]),)   # a scalar for a list: one element
     if typing.get_origin(tp) is tuple and isinstance(value, list):
         elem = typing.get_args(tp)
         if len(elem) == 2 and elem[1] is Ellipsis:

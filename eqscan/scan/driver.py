@@ -54,7 +54,8 @@ class ScanJob:
                              f"got shape {self.controls.shape}")
         self.alpha_deg, self.beta_deg = settings.grid.axes_deg()
         self.blocks = list(iter_blocks(self.alpha_deg.size, settings.grid.chunk_rows))
-        self._block_fn = make_block_fn(aero, aircraft.nondim(0.0))
+        self._block_fn = make_block_fn(aero)
+        self._P0 = aircraft.nondim(0.0)
 
     @property
     def n_blocks(self) -> int:
@@ -63,7 +64,7 @@ class ScanJob:
     def compute_block(self, i: int) -> dict[str, np.ndarray]:
         """Fields of block i (rows start…stop, one overlap row) and its candidate starts."""
         start, stop = self.blocks[i]
-        out = evaluate_block(self._block_fn, self.alpha_deg, jnp.deg2rad(self.beta_deg),
+        out = evaluate_block(self._block_fn, self._P0, self.alpha_deg, jnp.deg2rad(self.beta_deg),
                              jnp.asarray(self.controls), start, stop,
                              self.settings.grid.chunk_rows)
         k, root, ii, jj = np.nonzero(out["cells"])
@@ -101,7 +102,7 @@ class ScanJob:
                 for key in block_results[0]["candidates"]}
         g = self.settings.grid
         box = (g.alpha_min_deg, g.alpha_max_deg, g.beta_min_deg, g.beta_max_deg)
-        refiner = make_refiner(self.aero, self.aircraft, self.settings.refine, box)
+        refiner = make_refiner(self.aero, self.aircraft, self.settings.refine)
         eq = refine_candidates(refiner, self.settings.refine, cand["ab0"], self.controls,
                                cand["control_index"], cand["root_index"], cand["corner_y"], box)
         fields = {}

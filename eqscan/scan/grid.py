@@ -80,6 +80,13 @@ def _flags(aero, P, f, alpha, beta):
     return flags.astype(jnp.uint8)
 
 
+def crossing_cells(sigma_q, sigma_r, usable):
+    """Cells (n−1, m−1) of a grid crossed by both zero contours: σ_q and σ_r each take both
+    signs over the cell's usable corners (at least two of them, so that cells touching the
+    Δ = 0 border are seeded too)."""
+    return _sign_change(sigma_q, usable) & _sign_change(sigma_r, usable)
+
+
 def _sign_change(s, ok):
     """Cells (n-1, m-1) whose usable corners include both signs (≥ 2 usable corners)."""
     corners = [(s[:-1, :-1], ok[:-1, :-1]), (s[1:, :-1], ok[1:, :-1]),
@@ -100,16 +107,23 @@ def block_fields(aero: AeroModel, P: NondimParams, alpha_rad, beta_rad, u: Contr
     sq = jnp.where(usable, f.sigma_q, nan)
     sr = jnp.where(usable, f.sigma_r, nan)
     p = jnp.where(usable, f.p, nan)
-    cells = jax.vmap(lambda a, b, o: _sign_change(a, o) & _sign_change(b, o))(sq, sr, usable)
+    cells = jax.vmap(crossing_cells)(sq, sr, usable)
     return dict(sigma_q=sq, sigma_r=sr, p_hat=p, q_hat=jnp.where(usable, f.q, nan),
                 r_hat=jnp.where(usable, f.r, nan), delta=f.delta, flags=flags, cells=cells)
 
 
-def make_block_fn(aero: AeroModel, P: NondimParams):
-    """Jitted block evaluator vmapped over control vectors U (K, 3): fields gain axis 0 = K."""
-    def one(alpha_rad, beta_rad, u3):
-        return block_fields(aero, P, alpha_rad, beta_rad, Controls(u3[0], u3[1], u3[2]))
-    return jax.jit(jax.vmap(one, in_axes=(None, None, 0)))
+def make_block_fn(aero: AeroModel):
+    """Jitted block evaluator ``fn(alpha_rad, beta_rad, U, P)`` vmapped over control vectors
+    U (K, 3): fields gain axis 0 = K. One compiled function per table fit."""
+    key = id(aero)
+    if key not in _BLOCK_FNS:
+        def one(alpha_rad, beta_rad, u3, P):
+            return block_fields(aero, P, alpha_rad, beta_rad, Controls(u3[0], u3[1], u3[2]))
+        _BLOCK_FNS[key] = (aero, jax.jit(jax.vmap(one, in_axes=(None, None, 0, None))))
+    return _BLOCK_FNS[key][1]
+
+
+_BLOCK_FNS: dict[int, tuple] = {}   # id(aero) -> (aero kept alive, compiled function)
 
 
 def iter_blocks(n_alpha: int, chunk_rows: int) -> Iterator[tuple[int, int]]:
@@ -118,12 +132,12 @@ def iter_blocks(n_alpha: int, chunk_rows: int) -> Iterator[tuple[int, int]]:
         yield start, min(start + chunk_rows, n_alpha - 1)
 
 
-def evaluate_block(block_fn, alpha_deg: np.ndarray, beta_rad, U, start: int, stop: int,
-                   chunk_rows: int) -> dict[str, np.ndarray]:
+def evaluate_block(block_fn, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U, start: int,
+                   stop: int, chunk_rows: int) -> dict[str, np.ndarray]:
     """Evaluate rows start…stop (inclusive, one overlap row) padded to chunk_rows + 1."""
     rows = alpha_deg[start:stop + 1]
     padded = np.concatenate([rows, np.full(chunk_rows + 1 - rows.size, rows[-1])])
-    out = block_fn(jnp.deg2rad(jnp.asarray(padded)), beta_rad, U)
+    out = block_fn(jnp.deg2rad(jnp.asarray(padded)), beta_rad, U, P)
     n = stop - start
     res = {k: np.asarray(v)[..., :n + 1, :] for k, v in out.items() if k != "cells"}
     res["cells"] = np.asarray(out["cells"])[..., :n, :]

@@ -62,53 +62,82 @@ def _u(u3):
     return Controls(u3[0], u3[1], u3[2])
 
 
-def make_refiner(aero: AeroModel, aircraft: Aircraft, settings: RefineSettings,
-                 box_deg=(-20.0, 90.0, -30.0, 30.0)):
+def make_refiner(aero: AeroModel, aircraft: Aircraft, settings: RefineSettings):
     """Jitted, vmapped functions (sigma_newton, newton7, start7, describe) for one aircraft.
 
-    Newton iterates are kept inside ``box_deg`` = (α_min, α_max, β_min, β_max) widened by
-    1° (the scan domain); outside it the tables are extrapolated and the trigonometry
-    would alias far-away angles onto spurious "equilibria".
+    Cached per (table fit, aircraft, settings), so repeated scans compile once. Newton
+    iterates are kept inside the box ``box_rad`` = (α_min, β_min, α_max, β_max) passed at
+    call time (the scan domain widened by 1°): outside it the tables are extrapolated and
+    the trigonometry would alias far-away angles onto spurious "equilibria".
     """
-    lo = jnp.deg2rad(jnp.array([box_deg[0] - 1.0, box_deg[2] - 1.0]))
-    hi = jnp.deg2rad(jnp.array([box_deg[1] + 1.0, box_deg[3] + 1.0]))
-    in_box = lambda x: jnp.all((x[:2] >= lo) & (x[:2] <= hi))
+    key = (id(aero), settings)
+    if key not in _REFINERS:
+        _REFINERS[key] = (aero, _build_refiner(aero, settings))
+    fns = _REFINERS[key][1]
+    params = refiner_params(aircraft, settings)
+    return {name: _with_params(fn, params) for name, fn in fns.items()}
+
+
+def _with_params(fn, params):
+    return lambda *args: fn(*args, params)
+
+
+_REFINERS: dict[tuple, tuple] = {}   # key -> (aero kept alive, functions)
+
+
+def refiner_params(aircraft: Aircraft, settings: RefineSettings) -> dict:
+    """Groups at C_W = 0: as they are (P0), with static LEF rows (eq), with the LEF times
+    at the reference speed (dyn, for eigenvalues). Passed to the jitted functions as data,
+    so a sweep over the aircraft does not recompile."""
     P0 = aircraft.nondim(0.0)
-    P_eq = static_lef(P0)
     t_ref = 2 * settings.eig_speed_mps / aircraft.cbar_m
     P_dyn = dataclasses.replace(P0, k1=aircraft.lef_k1_s * t_ref, k3=aircraft.lef_k3_s * t_ref,
                                 k6=aircraft.lef_k6_s * t_ref)
+    return dict(P0=P0, eq=static_lef(P0), dyn=P_dyn)
+
+
+def _build_refiner(aero: AeroModel, settings: RefineSettings):
     tol, it = settings.sigma_tol, settings.newton_max_iter
 
-    def sigma_newton(ab0, u3, root):
-        f = lambda ab: sigma(aero, P0, _u(u3), root, ab)
-        return newton(f, ab0, tol=tol, max_iter=it, x_scale=jnp.array([0.1, 0.1]),
-                      in_range=in_box)
+    def in_box(box):
+        return lambda x: jnp.all((x[:2] >= box[:2]) & (x[:2] <= box[2:]))
 
-    def newton7(y0, u3):
-        f = lambda y: reduced7_rhs(aero, P_eq, y, _u(u3))[0]
-        return newton(f, y0, tol=1e-14, max_iter=it, in_range=in_box,
+    def sigma_newton(ab0, u3, root, box, params):
+        f = lambda ab: sigma(aero, params["P0"], _u(u3), root, ab)
+        return newton(f, ab0, tol=tol, max_iter=it, x_scale=jnp.array([0.1, 0.1]),
+                      in_range=in_box(box))
+
+    def newton7(y0, u3, box, params):
+        f = lambda y: reduced7_rhs(aero, params["eq"], y, _u(u3))[0]
+        return newton(f, y0, tol=1e-14, max_iter=it, in_range=in_box(box),
                       x_scale=jnp.array([0.1, 0.1, 0.01, 0.01, 0.01, 10.0, 10.0]))
 
-    def start7(ab, u3, root):
+    def start7(ab, u3, root, params):
         """7th-order start from (α, β) and the root's rates there."""
-        fr = reduced_at_points(aero, P0, ab[0], ab[1], _u(u3))
-        lef_cmd, lef = lef_equilibrium_deg(P0, ab[0])
+        fr = reduced_at_points(aero, params["P0"], ab[0], ab[1], _u(u3))
+        lef_cmd, lef = lef_equilibrium_deg(params["P0"], ab[0])
         return jnp.stack([ab[0], ab[1], fr.p[root], fr.q[root], fr.r[root], lef_cmd, lef])
 
-    def describe(y, u3):
-        res, C_T = reduced7_rhs(aero, P_eq, y, _u(u3))
-        jac = jax.jacfwd(lambda z: reduced7_rhs(aero, P_dyn, z, _u(u3))[0])(y)
+    def describe(y, u3, params):
+        res, C_T = reduced7_rhs(aero, params["eq"], y, _u(u3))
+        jac = jax.jacfwd(lambda z: reduced7_rhs(aero, params["dyn"], z, _u(u3))[0])(y)
         eig = jnp.linalg.eigvals(jac)
-        fr = reduced_at_points(aero, P0, y[0], y[1], _u(u3))
+        fr = reduced_at_points(aero, params["P0"], y[0], y[1], _u(u3))
         root = jnp.argmin(jnp.abs(fr.p - y[2]))
         flags = range_flags(aero, y[0], y[1], y[6], u3[0], u3[1], u3[2])
         return dict(residual=jnp.max(jnp.abs(res)), C_T=C_T, eig=eig, root=root + 1,
                     delta=fr.delta, range_flags=flags)
 
     vm = lambda fn, axes: jax.jit(jax.vmap(fn, in_axes=axes))
-    return dict(sigma_newton=vm(sigma_newton, (0, 0, 0)), newton7=vm(newton7, (0, 0)),
-                start7=vm(start7, (0, 0, 0)), describe=vm(describe, (0, 0)))
+    return dict(sigma_newton=vm(sigma_newton, (0, 0, 0, None, None)),
+                newton7=vm(newton7, (0, 0, None, None)),
+                start7=vm(start7, (0, 0, 0, None)), describe=vm(describe, (0, 0, None)))
+
+
+def search_box(box_deg) -> jax.Array:
+    """(α_min, β_min, α_max, β_max) in rad of the scan domain widened by 1° for Newton."""
+    a0, a1, b0, b1 = box_deg
+    return jnp.deg2rad(jnp.array([a0 - 1.0, b0 - 1.0, a1 + 1.0, b1 + 1.0]))
 
 
 def dedupe(y: np.ndarray, groups: np.ndarray, tol: float) -> np.ndarray:
@@ -137,19 +166,21 @@ def refine_candidates(refiner, settings: RefineSettings, ab0: np.ndarray, U: np.
     Returns the equilibrium table (one row per unique verified equilibrium), sorted by
     control index, root, α, β, and the count of candidates tried.
     """
-    if ab0.shape[0] == 0:
+    n = ab0.shape[0]
+    if n == 0:
         return empty_table()
-    u3 = U[control_index]
-    sol = refiner["sigma_newton"](jnp.asarray(ab0), jnp.asarray(u3), jnp.asarray(root_index))
-    ok_sigma = np.asarray(sol.status) == Status.CONVERGED
-    y_from_sigma = np.asarray(refiner["start7"](sol.x, jnp.asarray(u3), jnp.asarray(root_index)))
-    y0 = np.where(ok_sigma[:, None] & np.all(np.isfinite(y_from_sigma), 1, keepdims=True),
-                  y_from_sigma, corner_y)
-    sol7 = refiner["newton7"](jnp.asarray(y0), jnp.asarray(u3))
-    y = np.asarray(sol7.x)
-    info = {k: np.asarray(v) for k, v in refiner["describe"](sol7.x, jnp.asarray(u3)).items()}
+    # fixed-size chunks (the last one padded) so that every scan reuses the compiled solvers
+    pad = lambda a: np.concatenate([a, np.repeat(a[:1], -n % REFINE_CHUNK, axis=0)])
+    ab0, control_index, root_index, corner_y = map(pad, (ab0, control_index, root_index, corner_y))
+    parts = [_refine_chunk(refiner, ab0[i:i + REFINE_CHUNK], U[control_index[i:i + REFINE_CHUNK]],
+                           root_index[i:i + REFINE_CHUNK], corner_y[i:i + REFINE_CHUNK],
+                           search_box(box_deg))
+             for i in range(0, ab0.shape[0], REFINE_CHUNK)]
+    sigma_status, y, info = (np.concatenate([p[0] for p in parts]),
+                             np.concatenate([p[1] for p in parts]),
+                             {k: np.concatenate([p[2][k] for p in parts]) for k in parts[0][2]})
     good = (np.isfinite(info["residual"]) & (info["residual"] <= settings.verify_tol)
-            & inside_box(y, box_deg))
+            & inside_box(y, box_deg) & (np.arange(y.shape[0]) < n))
     idx = np.flatnonzero(good)
     scale = np.array([1, 1, 1, 1, 1, 1e-3, 1e-3])  # LEF states in deg
     keep = idx[dedupe(y[idx] * scale, control_index[idx], settings.dedupe_tol)]
@@ -165,8 +196,24 @@ def refine_candidates(refiner, settings: RefineSettings, ab0: np.ndarray, U: np.
                 y=yk, C_T=info["C_T"][keep], residual=info["residual"][keep],
                 delta=info["delta"][keep], eigenvalues=eig, n_unstable=n_unstable,
                 stable=n_unstable == 0, symmetric=symmetric,
-                range_flags=info["range_flags"][keep], sigma_status=np.asarray(sol.status)[keep],
-                n_candidates=np.array(ab0.shape[0]))
+                range_flags=info["range_flags"][keep], sigma_status=sigma_status[keep],
+                n_candidates=np.array(n))
+
+
+REFINE_CHUNK = 256
+
+
+def _refine_chunk(refiner, ab0, u3, root_index, corner_y, box):
+    """σ-Newton then 7th-order Newton for one chunk; returns (σ status, y, describe)."""
+    u3 = jnp.asarray(u3)
+    sol = refiner["sigma_newton"](jnp.asarray(ab0), u3, jnp.asarray(root_index), box)
+    ok_sigma = np.asarray(sol.status) == Status.CONVERGED
+    y_sigma = np.asarray(refiner["start7"](sol.x, u3, jnp.asarray(root_index)))
+    y0 = np.where(ok_sigma[:, None] & np.all(np.isfinite(y_sigma), 1, keepdims=True),
+                  y_sigma, corner_y)
+    sol7 = refiner["newton7"](jnp.asarray(y0), u3, box)
+    info = {k: np.asarray(v) for k, v in refiner["describe"](sol7.x, u3).items()}
+    return np.asarray(sol.status), np.asarray(sol7.x), info
 
 
 def empty_table() -> dict[str, np.ndarray]:

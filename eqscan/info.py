@@ -1,0 +1,33 @@
+"""Text summary of a result file (``eqscan info``): provenance, equilibria, branches, clusters."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from eqscan.io.scan_file import read_equilibria
+
+
+def summary(h5_path) -> str:
+    h5_path = Path(h5_path)
+    lines = [f"# {h5_path}"]
+    with h5py.File(h5_path, "r") as f:
+        a = dict(f.attrs)
+        for key in ("eqscan_version", "git_commit", "jax_version", "devices", "table_hash",
+                    "created_utc", "stages"):
+            if key in a:
+                lines.append(f"{key}: {a[key]}")
+        has_scan = "scan" in f
+    if has_scan:
+        eq = read_equilibria(h5_path)
+        lines.append(f"\n## zero-gravity equilibria ({len(eq['root'])})")
+        lines.append("case label root  alpha_deg  beta_deg     p_hat     q_hat     r_hat"
+                     "      C_T  n_unst  residual")
+        for i in range(len(eq["root"])):
+            lines.append(f"{eq['control_index'][i]:4d} {eq['label'][i]:>5s} {eq['root'][i]:4d} "
+                         f"{eq['alpha_deg'][i]:10.4f} {eq['beta_deg'][i]:9.4f} "
+                         f"{eq['p_hat'][i]:9.5f} {eq['q_hat'][i]:9.5f} {eq['r_hat'][i]:9.5f} "
+                         f"{eq['C_T'][i]:8.4f} {eq['n_unstable'][i]:7d} {eq['residual'][i]:9.1e}")
+    return "\n".join(lines)

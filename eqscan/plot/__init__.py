@@ -1,0 +1,1 @@
+"""Figures drawn from eqscan result files (never from in-memory state)."""

@@ -1,0 +1,24 @@
+"""Every figure a result file supports, drawn from the file alone."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+
+from eqscan.plot.scan import plot_fig1
+
+
+def plot_all(h5_path, out_dir=None) -> list[Path]:
+    """Draw the figures of ``h5_path`` into ``out_dir`` (default ``<file>_figures``)."""
+    h5_path = Path(h5_path)
+    out_dir = Path(out_dir) if out_dir else h5_path.with_name(h5_path.stem + "_figures")
+    written = []
+    with h5py.File(h5_path, "r") as f:
+        n_controls = f["scan/control"].shape[0] if "scan" in f else 0
+        has_fields = "scan" in f and "sigma_q" in f["scan"]
+    if has_fields:
+        for k in range(n_controls):
+            suffix = "" if n_controls == 1 else f"_case{k:03d}"
+            written.append(plot_fig1(h5_path, out_dir / f"fig1_scan{suffix}.png", k))
+    return written

@@ -1,0 +1,133 @@
+"""One study end to end: configuration → stages → one HDF5 file (+ figures).
+
+Each stage computes into memory, checkpointing its chunks beside the output
+(``<out>.partial/``) so that ``resume=True`` continues an interrupted run; the result
+file is written once, atomically (temporary file + rename), at the end. Figures are then
+drawn from the file alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from eqscan.config.loader import build_config, config_to_toml, sweep_points
+from eqscan.config.schema import StudyConfig
+from eqscan.io.checkpoint import ChunkStore, partial_path, run_chunks
+from eqscan.io.hdf5 import atomic_h5, write_config
+from eqscan.io.provenance import provenance, write_provenance
+from eqscan.io.scan_file import write_scan
+from eqscan.model.aero import build_aero
+from eqscan.model.tables import load_tables
+from eqscan.progress import Progress
+from eqscan.scan.driver import ScanJob
+
+
+@dataclasses.dataclass
+class Case:
+    """One sweep point: its resolved configuration and its swept values."""
+
+    config: StudyConfig
+    sweep_values: dict[str, float]
+
+
+def expand_sweeps(config: StudyConfig, sweeps: list[tuple[str, tuple]],
+                  base_tree: dict, origin: str) -> list[Case]:
+    """The sweep points (first sweep outermost), each a full configuration."""
+    if not sweeps:
+        return [Case(config, {})]
+    cases = []
+    for overrides in sweep_points(sweeps):
+        cfg = build_config(StudyConfig, base_tree, origin=origin, overrides=list(overrides))
+        values = {o.split("=", 1)[0]: float(o.split("=", 1)[1]) for o in overrides}
+        cases.append(Case(cfg, values))
+    return cases
+
+
+def _aero_for(config: StudyConfig, cache: dict):
+    key = (config.aero.data_dir, config.aero.method, config.aero.lef_blend_deg)
+    if key not in cache:
+        tables = load_tables(config.aero.data_dir or None)
+        cache[key] = (tables, build_aero(tables, config.aero.method, config.aero.lef_blend_deg))
+    return cache[key]
+
+
+def run_scan_stage(cases: list[Case], store: ChunkStore, resume: bool, quiet: bool,
+                   aero_cache: dict) -> dict:
+    """Scan every case (checkpointed per α-block); stack the results over the cases."""
+    results = []
+    for n, case in enumerate(cases):
+        _, aero = _aero_for(case.config, aero_cache)
+        job = ScanJob(aero, case.config.aircraft, case.config.controls.vectors(),
+                      case.config.scan)
+        label = "scan" if len(cases) == 1 else f"scan {n + 1}/{len(cases)}"
+        prog = Progress(job.n_blocks, label, quiet=quiet, unit="blocks")
+        blocks = run_chunks(f"scan{n:04d}", job.n_blocks, _flatten_block(job), store, resume, prog)
+        prog.close()
+        results.append(job.finish([_unflatten_block(b) for b in blocks]))
+    return _stack_cases(cases, results)
+
+
+def _flatten_block(job: ScanJob):
+    def compute(i):
+        out = job.compute_block(i)
+        return {**{f"cand_{k}": v for k, v in out["candidates"].items()},
+                **{f"field_{k}": v for k, v in out["fields"].items()}}
+    return compute
+
+
+def _unflatten_block(flat: dict) -> dict:
+    return {"candidates": {k[5:]: v for k, v in flat.items() if k.startswith("cand_")},
+            "fields": {k[6:]: v for k, v in flat.items() if k.startswith("field_")}}
+
+
+def _stack_cases(cases: list[Case], results: list) -> dict:
+    """Concatenate the cases along the control axis (case-major) with their sweep values."""
+    K = results[0].controls.shape[0]
+    controls = np.concatenate([r.controls for r in results])
+    sweep = {key: np.repeat([c.sweep_values[key] for c in cases], K)
+             for key in cases[0].sweep_values}
+    fields = {}
+    if results[0].fields:
+        fields = {k: np.concatenate([r.fields[k] for r in results]) for k in results[0].fields}
+    eq = {}
+    for k in results[0].equilibria:
+        if k == "n_candidates":
+            eq[k] = np.array(sum(int(r.equilibria[k]) for r in results))
+        elif k == "control_index":
+            eq[k] = np.concatenate([r.equilibria[k] + n * K for n, r in enumerate(results)])
+        else:
+            eq[k] = np.concatenate([r.equilibria[k] for r in results])
+    return dict(alpha_deg=results[0].alpha_deg, beta_deg=results[0].beta_deg,
+                controls=controls, sweep=sweep, fields=fields, equilibria=eq)
+
+
+def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, ...] | None = None,
+              sweeps: list[tuple[str, tuple]] = (), base_tree: dict | None = None,
+              origin: str = "configuration", overwrite: bool = False, resume: bool = False,
+              quiet: bool = False) -> Path:
+    """Run ``stages`` (default: config.stages) and write ``out_path`` atomically."""
+    out_path = Path(out_path)
+    if out_path.exists() and not overwrite:
+        raise FileExistsError(f"{out_path} exists; pass --overwrite to replace it")
+    stages = tuple(config.stages if stages is None else stages)
+    cases = expand_sweeps(config, list(sweeps), base_tree or {}, origin)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    store = ChunkStore(partial_path(out_path), config=config_to_toml(config) + repr(list(sweeps)))
+    aero_cache: dict = {}
+    scan = run_scan_stage(cases, store, resume, quiet, aero_cache) if "scan" in stages else None
+    tables, _ = _aero_for(config, aero_cache)
+    with atomic_h5(out_path, overwrite=overwrite) as f:
+        write_provenance(f, provenance(tables.sha256))
+        write_config(f, config)
+        f.attrs["stages"] = ",".join(stages)
+        f.attrs["sweeps"] = repr([(k, list(v)) for k, v in sweeps])
+        if scan is not None:
+            g = config.scan.grid
+            write_scan(f, scan["alpha_deg"], scan["beta_deg"], scan["controls"], scan["sweep"],
+                       scan["fields"], scan["equilibria"],
+                       {"step_deg": g.step_deg, "n_candidates": int(scan["equilibria"]["n_candidates"])})
+    store.remove()
+    return out_path
