@@ -5,8 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import h5py
-import numpy as np
-
 from eqscan.io.scan_file import read_equilibria
 
 
@@ -21,6 +19,7 @@ def summary(h5_path) -> str:
                 lines.append(f"{key}: {a[key]}")
         has_scan = "scan" in f
     if has_scan:
+        lines += _cases(h5_path)
         eq = read_equilibria(h5_path)
         lines.append(f"\n## zero-gravity equilibria ({len(eq['root'])})")
         lines.append("case label root  alpha_deg  beta_deg     p_hat     q_hat     r_hat"
@@ -31,3 +30,17 @@ def summary(h5_path) -> str:
                          f"{eq['p_hat'][i]:9.5f} {eq['q_hat'][i]:9.5f} {eq['r_hat'][i]:9.5f} "
                          f"{eq['C_T'][i]:8.4f} {eq['n_unstable'][i]:7d} {eq['residual'][i]:9.1e}")
     return "\n".join(lines)
+
+
+def _cases(h5_path) -> list[str]:
+    """One line per case (control vector and swept values), when there is more than one."""
+    with h5py.File(h5_path, "r") as f:
+        g = f["scan"]
+        n = g["case"].shape[0]
+        if n == 1:
+            return []
+        cols = {k: g[k][()] for k in ("da_deg", "de_deg", "dr_deg")}
+        cols.update({k[len("sweep_"):]: g[k][()] for k in g if k.startswith("sweep_")})
+    out = ["\n## cases", "case " + " ".join(f"{k:>16s}" for k in cols)]
+    out += [f"{i:4d} " + " ".join(f"{v[i]:16.6g}" for v in cols.values()) for i in range(n)]
+    return out

@@ -128,6 +128,7 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
             g = config.scan.grid
             write_scan(f, scan["alpha_deg"], scan["beta_deg"], scan["controls"], scan["sweep"],
                        scan["fields"], scan["equilibria"],
-                       {"step_deg": g.step_deg, "n_candidates": int(scan["equilibria"]["n_candidates"])})
+                       {"step_deg": g.step_deg, "n_candidates": int(scan["equilibria"]["n_candidates"])},
+                       sweep_axes=dict(sweeps))
     store.remove()
     return out_path

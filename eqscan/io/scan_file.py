@@ -6,14 +6,16 @@
       alpha_deg (alpha_deg)     dimension scale, deg
       beta_deg (beta_deg)       dimension scale, deg
       root (root)               1, 2: p₁ = (−L2 + √Δ)/2L1, p₂ = (−L2 − √Δ)/2L1
-      control (control)         index of the control vector (sweep points × controls)
-      da_deg, de_deg, dr_deg (control)
-      sweep_<key> (control)     value of each --sweep key at that control index
-      sigma_q, sigma_r, p_hat, q_hat, r_hat (control, root, alpha_deg, beta_deg)
-      delta (control, alpha_deg, beta_deg)      L2² − 4 L1 L3
-      flags (control, root, alpha_deg, beta_deg) uint8 bit mask (flag_masks/flag_meanings)
+      case (case)               flat index of (sweep point, control vector), C order
+      da_deg, de_deg, dr_deg (case)
+      sweep_<key> (case)        value of each --sweep key for that case
+      control (control)         index of the control vector within a sweep point
+      sw_<key> (sw_<key>)       one dimension per --sweep key (dots become '_'), its values
+      sigma_q, sigma_r, p_hat, q_hat, r_hat (sw_..., control, root, alpha_deg, beta_deg)
+      delta (sw_..., control, alpha_deg, beta_deg)      L2² − 4 L1 L3
+      flags (sw_..., control, root, alpha_deg, beta_deg) uint8 bit mask (flag_masks/meanings)
       equilibria/               one row per equilibrium, dimension ``equilibrium``
-        control_index, root, label, alpha_deg, beta_deg, p_hat, q_hat, r_hat,
+        control_index (= case), root, label, alpha_deg, beta_deg, p_hat, q_hat, r_hat,
         lef_cmd_deg, lef_deg, C_T, residual, delta, n_unstable, stable, symmetric,
         range_flags, eig_real (equilibrium, mode), eig_imag (equilibrium, mode)
 
@@ -64,27 +66,42 @@ def _letters(n: int) -> str:
     return s
 
 
+def sweep_dim(key: str) -> str:
+    return "sw_" + key.replace(".", "_")
+
+
 def write_scan(root: h5py.Group, alpha_deg, beta_deg, controls: np.ndarray,
                sweep: dict[str, np.ndarray], fields: dict[str, np.ndarray] | None,
-               eq: dict, attrs: dict) -> h5py.Group:
-    """Write the scan group. controls (K, 3); sweep key -> (K,) values; fields stacked on K."""
+               eq: dict, attrs: dict, sweep_axes: dict[str, np.ndarray] | None = None
+               ) -> h5py.Group:
+    """Write the scan group. controls (cases, 3); sweep key -> (cases,) values; fields
+    stacked on cases, reshaped to (n_sweep_1, …, K, …) with ``sweep_axes`` (key -> values)."""
     g = root.create_group("scan")
     make_dimension(g, "alpha_deg", alpha_deg, "deg", "angle of attack")
     make_dimension(g, "beta_deg", beta_deg, "deg", "sideslip angle")
     make_dimension(g, "root", np.array([1, 2], np.int8), "1", "root of Eq. (18)")
-    K = controls.shape[0]
+    n_cases = controls.shape[0]
+    sweep_axes = sweep_axes or {}
+    n_points = int(np.prod([len(v) for v in sweep_axes.values()])) if sweep_axes else 1
+    K = n_cases // n_points
+    make_dimension(g, "case", np.arange(n_cases), "1", "case index (sweep point, control)")
     make_dimension(g, "control", np.arange(K), "1", "control vector index")
+    for key, values in sweep_axes.items():
+        make_dimension(g, sweep_dim(key), np.asarray(values, float), "", f"swept {key}")
     for i, name in enumerate(("da_deg", "de_deg", "dr_deg")):
         write_array(g, name, controls[:, i], units="deg", long_name=name[:2] + " deflection",
-                    dims=("control",))
+                    dims=("case",))
     for key, values in sweep.items():
         write_array(g, f"sweep_{key}", np.asarray(values, float), units="",
-                    long_name=f"swept value of {key}", dims=("control",))
+                    long_name=f"swept value of {key}", dims=("case",))
     g.attrs["sweep_keys"] = json.dumps(list(sweep))
+    lead_shape = tuple(len(v) for v in sweep_axes.values()) + (K,)
+    lead_dims = tuple(sweep_dim(k) for k in sweep_axes) + ("control",)
     for k, v in attrs.items():
         g.attrs[k] = v
     if fields:
-        dims4 = ("control", "root", "alpha_deg", "beta_deg")
+        fields = {k: v.reshape(lead_shape + v.shape[1:]) for k, v in fields.items()}
+        dims4 = lead_dims + ("root", "alpha_deg", "beta_deg")
         meta = {"sigma_q": ("1", "sigma_q = dq/dt (Eq. 5, Eq. 22)"),
                 "sigma_r": ("1", "sigma_r = dr/dt (Eq. 6, Eq. 22)"),
                 "p_hat": ("1", "root p of Eq. (18)"), "q_hat": ("1", "q from Eq. (12)"),
@@ -92,9 +109,9 @@ def write_scan(root: h5py.Group, alpha_deg, beta_deg, controls: np.ndarray,
         for name, (units, long_name) in meta.items():
             write_array(g, name, fields[name], units=units, long_name=long_name, dims=dims4,
                         compression="gzip")
-        write_array(g, "delta", fields["delta"][:, 0] if fields["delta"].ndim == 4 else fields["delta"],
-                    units="1", long_name="discriminant L2^2 - 4 L1 L3",
-                    dims=("control", "alpha_deg", "beta_deg"), compression="gzip")
+        write_array(g, "delta", fields["delta"], units="1",
+                    long_name="discriminant L2^2 - 4 L1 L3",
+                    dims=lead_dims + ("alpha_deg", "beta_deg"), compression="gzip")
         ds = write_array(g, "flags", fields["flags"], units="1", long_name="field flags (bit mask)",
                          dims=dims4, compression="gzip")
         masks = sorted(k for k in FLAG_MEANINGS if k)
@@ -131,6 +148,12 @@ def _write_equilibria(g: h5py.Group, eq: dict) -> None:
         write_array(e, f"eig_{part}", getattr(eq["eigenvalues"], part), units="1/t_hat",
                     long_name=f"{part} part of the 7th-order eigenvalues (time c/2V_ref)",
                     dims=("equilibrium", "mode"))
+
+
+def case_index(g: h5py.Group, case: int) -> tuple:
+    """Index of a flat case into the (sweep..., control) leading axes of the fields."""
+    lead = g["sigma_q"].shape[:-3]
+    return np.unravel_index(case, lead)
 
 
 def read_equilibria(path_or_group) -> dict[str, np.ndarray]:

@@ -15,7 +15,7 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
     out_dir = Path(out_dir) if out_dir else h5_path.with_name(h5_path.stem + "_figures")
     written = []
     with h5py.File(h5_path, "r") as f:
-        n_controls = f["scan/control"].shape[0] if "scan" in f else 0
+        n_controls = f["scan/case"].shape[0] if "scan" in f else 0
         has_fields = "scan" in f and "sigma_q" in f["scan"]
     if has_fields:
         for k in range(n_controls):

@@ -12,20 +12,21 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from eqscan.io.scan_file import read_equilibria  # noqa: E402
+from eqscan.io.scan_file import case_index, read_equilibria  # noqa: E402
 
 FLAG_NO_ROOT = 1
 
 
 def plot_fig1(h5_path, out_png, control_index: int = 0, window_deg=None) -> Path:
-    """Draw Fig. 1 for one control vector; ``window_deg`` = (α0, α1, β0, β1) zooms."""
+    """Draw Fig. 1 for one case (flat index of sweep point and control vector);
+    ``window_deg`` = (α0, α1, β0, β1) zooms."""
     with h5py.File(h5_path, "r") as f:
         g = f["scan"]
         if "sigma_q" not in g:
             raise ValueError(f"{h5_path}: /scan has no grid fields (scan.store_fields = false)")
         a, b = g["alpha_deg"][()], g["beta_deg"][()]
-        sq, sr = g["sigma_q"][control_index], g["sigma_r"][control_index]
-        flags = g["flags"][control_index]
+        idx = case_index(g, control_index)
+        sq, sr, flags = (g[n][idx] for n in ("sigma_q", "sigma_r", "flags"))
         u = [g[n][control_index] for n in ("da_deg", "de_deg", "dr_deg")]
     eq = read_equilibria(h5_path)
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.2), sharey=True, constrained_layout=True)
