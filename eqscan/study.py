@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from eqscan.config.loader import build_config, config_to_toml, sweep_points
-from eqscan.config.schema import StudyConfig
+from eqscan.config.schema import AeroSettings, StudyConfig
 from eqscan.io.checkpoint import ChunkStore, partial_path, run_chunks
 from eqscan.io.hdf5 import atomic_h5, write_config
 from eqscan.io.provenance import provenance, write_provenance
@@ -46,11 +46,23 @@ def expand_sweeps(config: StudyConfig, sweeps: list[tuple[str, tuple]],
     return cases
 
 
+def load_aero(settings: AeroSettings):
+    """(tables, fitted model) for ``settings``, cached per process by table hash and fit, so
+    that every study in one process reuses the same compiled functions."""
+    tables = load_tables(settings.data_dir or None)
+    key = (tables.sha256, settings.method, settings.lef_blend_deg)
+    if key not in _AERO_CACHE:
+        _AERO_CACHE[key] = (tables, build_aero(tables, settings.method, settings.lef_blend_deg))
+    return _AERO_CACHE[key]
+
+
+_AERO_CACHE: dict[tuple, tuple] = {}
+
+
 def _aero_for(config: StudyConfig, cache: dict):
     key = (config.aero.data_dir, config.aero.method, config.aero.lef_blend_deg)
     if key not in cache:
-        tables = load_tables(config.aero.data_dir or None)
-        cache[key] = (tables, build_aero(tables, config.aero.method, config.aero.lef_blend_deg))
+        cache[key] = load_aero(config.aero)
     return cache[key]
 
 

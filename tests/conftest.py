@@ -16,7 +16,10 @@ def tables():
 
 @pytest.fixture(scope="session")
 def aero(tables):
-    return build_aero(tables, "c1")
+    """The default fit, shared with eqscan.study so that compiled functions are reused."""
+    from eqscan.config.schema import AeroSettings
+    from eqscan.study import load_aero
+    return load_aero(AeroSettings())[1]
 
 
 @pytest.fixture(scope="session")

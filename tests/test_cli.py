@@ -1,0 +1,121 @@
+"""Command line and study driver: clear errors for bad input, overwrite protection,
+a run killed mid-way then resumed equals an uninterrupted one, figures from the file."""
+
+import h5py
+import numpy as np
+import pytest
+
+from eqscan import cli
+from eqscan.scan.driver import ScanJob
+
+SMALL = ["scan.grid.alpha_min_deg=30.0", "scan.grid.alpha_max_deg=40.0",
+         "scan.grid.beta_min_deg=-20.0", "scan.grid.beta_max_deg=16.0",
+         "scan.grid.step_deg=0.25", "scan.grid.chunk_rows=8"]
+
+
+def _sets(extra=()):
+    return [a for s in [*SMALL, *extra] for a in ("--set", s)]
+
+
+@pytest.fixture
+def config(tmp_path):
+    path = tmp_path / "study.toml"
+    path.write_text('stages = ["scan"]\n[aircraft]\nx_cg = 0.35\n')
+    return path
+
+
+def _run(argv, capsys):
+    code = cli.main(argv)
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("toml, expected", [
+    ('[aircraft]\nx_cgg = 0.3\n', "unknown key 'aircraft.x_cgg'"),
+    ('[aircraft]\nx_cg = "far"\n', "aircraft.x_cg = 'far': expected float"),
+    ('[scan.grid]\nstep_deg = -0.1\n', "scan.grid.step_deg = -0.1: out of range"),
+    ('[aircraft\n', "invalid TOML"),
+])
+def test_bad_config_is_one_clear_error(tmp_path, capsys, toml, expected):
+    path = tmp_path / "bad.toml"
+    path.write_text(toml)
+    code, err = _run(["scan", str(path), "-o", str(tmp_path / "o.h5"), "-q"], capsys)
+    assert code == 2 and expected in err and str(path) in err
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_bad_set_and_sweep(config, tmp_path, capsys):
+    code, err = _run(["scan", str(config), "-o", str(tmp_path / "o.h5"), "-q",
+                      "--set", "aircraft.x_cg=2.0"], capsys)
+    assert code == 2 and "aircraft.x_cg = 2.0: out of range" in err and "--set" in err
+    code, err = _run(["scan", str(config), "-o", str(tmp_path / "o.h5"), "-q",
+                      "--sweep", "aircraft.x_cg=0.3:0.4"], capsys)
+    assert code == 2 and "aircraft.x_cg" in err
+
+
+def test_bad_table_directory(config, tmp_path, capsys):
+    code, err = _run(["scan", str(config), "-o", str(tmp_path / "o.h5"), "-q",
+                      "--aerodata", str(tmp_path / "no_tables")], capsys)
+    assert code == 2 and "no_tables" in err and "not found" in err
+
+
+def test_overwrite_protection(config, tmp_path, capsys):
+    out = tmp_path / "o.h5"
+    out.write_bytes(b"precious")
+    code, err = _run(["scan", str(config), "-o", str(out), "-q"], capsys)
+    assert code == 2 and "--overwrite" in err
+    assert out.read_bytes() == b"precious"
+
+
+def _arrays(path):
+    with h5py.File(path, "r") as f:
+        out = {}
+        f["scan"].visititems(lambda n, o: out.__setitem__(n, o[()]) if isinstance(o, h5py.Dataset) else None)
+    return out
+
+
+def test_killed_run_resumes_to_the_same_result(config, tmp_path, capsys, monkeypatch):
+    ref = tmp_path / "ref.h5"
+    assert cli.main(["scan", str(config), "-o", str(ref), "-q", "--no-figures", *_sets()]) == 0
+
+    out = tmp_path / "run.h5"
+    original = ScanJob.compute_block
+    calls = {"n": 0}
+
+    def dying(self, i):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return original(self, i)
+
+    monkeypatch.setattr(ScanJob, "compute_block", dying)
+    code, err = _run(["scan", str(config), "-o", str(out), "-q", "--no-figures", *_sets()], capsys)
+    assert code == 130 and "--resume" in err
+    assert not out.exists()                      # no half-written result under the final name
+    assert (tmp_path / "run.h5.partial").is_dir()
+    monkeypatch.setattr(ScanJob, "compute_block", original)
+    resumed_calls = {"n": 0}
+
+    def counting(self, i):
+        resumed_calls["n"] += 1
+        return original(self, i)
+
+    monkeypatch.setattr(ScanJob, "compute_block", counting)
+    assert cli.main(["scan", str(config), "-o", str(out), "-q", "--no-figures", "--resume",
+                     *_sets()]) == 0
+    total = len(range(0, 40, 8))                 # α rows 30…40 at 0.25°: 41 rows, blocks of 8
+    assert resumed_calls["n"] == total - 2       # the two finished blocks were not recomputed
+    a, b = _arrays(ref), _arrays(out)
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert not (tmp_path / "run.h5.partial").exists()
+
+
+def test_plot_and_info_from_the_file(config, tmp_path, capsys):
+    out = tmp_path / "o.h5"
+    assert cli.main(["scan", str(config), "-o", str(out), "-q", "--no-figures", *_sets()]) == 0
+    assert cli.main(["plot", str(out), "-o", str(tmp_path / "figs")]) == 0
+    assert (tmp_path / "figs" / "fig1_scan.png").stat().st_size > 10_000
+    assert cli.main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "zero-gravity equilibria" in text and "table_hash" in text
