@@ -245,6 +245,15 @@ def parse_sweep(text: str, schema_cls: type | None = None) -> tuple[str, tuple]:
 
 def _typed_sweep(text: str, key: str, values: tuple, schema_cls: type) -> tuple:
     tp, meta = _field_at(schema_cls, key)
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is tuple and args[-1:] == (Ellipsis,) and args[0] in (int, float):
+        # a list-valued key (e.g. controls.de_deg) sweeps as one-element lists
+        for v in values:
+            try:
+                _check_value(key, (v,), tp, meta)
+            except ConfigError as err:
+                raise ConfigError(f"--sweep {text}: {err}") from None
+        return values
     numeric = [a for a in (_union_args(tp) or (tp,)) if a in (int, float)]
     if not numeric:
         raise ConfigError(f"--sweep {text}: {key} is not numeric "
