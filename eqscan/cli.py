@@ -107,8 +107,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def enable_compilation_cache() -> None:
+    """Persist XLA compilations across runs (a second run skips most of the ~40 s of
+    compiling): ``$EQSCAN_JAX_CACHE`` (empty or "off" disables), else ~/.cache/eqscan/jax."""
+    import os
+
+    import jax
+    path = os.environ.get("EQSCAN_JAX_CACHE", str(Path.home() / ".cache" / "eqscan" / "jax"))
+    if path and path.lower() != "off":
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    enable_compilation_cache()
     try:
         return args.func(args)
     except (ConfigError, TableError, CheckpointError, FileExistsError, FileNotFoundError) as exc:

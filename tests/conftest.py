@@ -9,6 +9,15 @@ from eqscan.model.aircraft import Aircraft
 from eqscan.model.tables import load_tables
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _compilation_cache(tmp_path_factory):
+    """Identical computations compiled by different tests share one XLA compilation."""
+    import os
+    os.environ["EQSCAN_JAX_CACHE"] = str(tmp_path_factory.mktemp("jax_cache"))
+    from eqscan.cli import enable_compilation_cache
+    enable_compilation_cache()
+
+
 @pytest.fixture(scope="session")
 def tables():
     return load_tables()
