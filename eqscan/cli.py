@@ -1,4 +1,4 @@
-"""Command line: ``eqscan run|scan|plot|info`` (see docs/cli.md).
+"""Command line: ``eqscan run|scan|continue|plot|info`` (see README.md).
 
 Errors in the input (configuration, tables, existing outputs) end the program with exit
 status 2 and one line that names the file, key or value; nothing computed is lost (chunks
@@ -45,7 +45,8 @@ def _cmd_run(args, stages=None) -> int:
     sweeps = [parse_sweep(s, StudyConfig) for s in (args.sweep or [])]
     out = Path(args.output) if args.output else _default_out(args.config)
     path = run_study(config, out, stages=stages, sweeps=sweeps, base_tree=tree, origin=origin,
-                     overwrite=args.overwrite, resume=args.resume, quiet=args.quiet)
+                     overwrite=args.overwrite, resume=args.resume, quiet=args.quiet,
+                     seeds=getattr(args, "seeds", None))
     if not args.quiet:
         print(f"wrote {path}", file=sys.stderr)
     if not getattr(args, "no_figures", False):
@@ -97,6 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
                   ).set_defaults(func=_cmd_run)
     _study_parser(sub, "scan", "the zero-gravity alpha-beta scan only"
                   ).set_defaults(func=lambda a: _cmd_run(a, stages=("scan",)))
+    p = _study_parser(sub, "continue", "continuation in C_W from the zero-gravity equilibria")
+    p.add_argument("--seeds", metavar="SCAN.h5",
+                   help="take the seeds from this scan file instead of scanning first")
+    p.set_defaults(func=lambda a: _cmd_run(
+        a, stages=("continuation",) if a.seeds else ("scan", "continuation")))
     p = sub.add_parser("plot", help="draw every figure from a result file")
     p.add_argument("file")
     p.add_argument("-o", "--output", help="figure folder (default <file>_figures)")

@@ -18,7 +18,9 @@ from eqscan.config.schema import AeroSettings, StudyConfig
 from eqscan.io.checkpoint import ChunkStore, partial_path, run_chunks
 from eqscan.io.hdf5 import atomic_h5, write_config
 from eqscan.io.provenance import provenance, write_provenance
-from eqscan.io.scan_file import write_scan
+from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
+from eqscan.io.branches import write_branches
+from eqscan.io.scan_file import equilibrium_labels, read_seeds, write_scan
 from eqscan.model.aero import build_aero
 from eqscan.model.tables import load_tables
 from eqscan.progress import Progress
@@ -116,11 +118,47 @@ def _stack_cases(cases: list[Case], results: list) -> dict:
                 controls=controls, sweep=sweep, fields=fields, equilibria=eq)
 
 
+def run_continuation_stage(cases: list[Case], controls: np.ndarray, eq: dict, quiet: bool,
+                           aero_cache: dict) -> list:
+    """C_W branches from every zero-gravity equilibrium of every case, both attitudes.
+
+    Labels are the scan's (A, B, …; A' for the flipped attitude), prefixed with the case
+    (``c2-A``) when there are several. ``controls`` (cases, 3), eq as written by the scan.
+    """
+    labels = eq.get("label")
+    labels = equilibrium_labels(eq) if labels is None else labels
+    K = controls.shape[0] // len(cases)
+    prog = Progress(2 * len(eq["y"]), "continuation", quiet=quiet, unit="branches")
+    branches = []
+    for i, (y, case, label) in enumerate(zip(eq["y"], eq["control_index"], labels)):
+        config = cases[int(case) // K].config
+        problem = _problem_for(config, aero_cache)
+        prefix = f"c{int(case)}-" if controls.shape[0] > 1 else ""
+        for flip in (False, True):
+            branches.append(continue_from_zero_gravity(
+                problem, y, controls[int(case)], config.continuation, flip=flip,
+                label=prefix + str(label) + ("'" if flip else ""), seed_index=i))
+            prog.update()
+    prog.close()
+    return branches
+
+
+def _problem_for(config: StudyConfig, aero_cache: dict):
+    key = ("problem", config.aero, config.aircraft)
+    if key not in aero_cache:
+        aero_cache[key] = make_problem(_aero_for(config, aero_cache)[1], config.aircraft)
+    return aero_cache[key]
+
+
 def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, ...] | None = None,
               sweeps: list[tuple[str, tuple]] = (), base_tree: dict | None = None,
               origin: str = "configuration", overwrite: bool = False, resume: bool = False,
-              quiet: bool = False) -> Path:
-    """Run ``stages`` (default: config.stages) and write ``out_path`` atomically."""
+              quiet: bool = False, seeds: str | Path | None = None) -> Path:
+    """Run ``stages`` (default: config.stages) and write ``out_path`` atomically.
+
+    The continuation starts from this run's scan, or, without a scan stage, from the
+    equilibria of the scan file ``seeds``.
+    """
     out_path = Path(out_path)
     if out_path.exists() and not overwrite:
         raise FileExistsError(f"{out_path} exists; pass --overwrite to replace it")
@@ -130,6 +168,16 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
     store = ChunkStore(partial_path(out_path), config=config_to_toml(config) + repr(list(sweeps)))
     aero_cache: dict = {}
     scan = run_scan_stage(cases, store, resume, quiet, aero_cache) if "scan" in stages else None
+    branches = None
+    if "continuation" in stages:
+        if scan is not None:
+            controls, eq = scan["controls"], scan["equilibria"]
+        elif seeds is not None:
+            controls, eq = read_seeds(seeds)
+        else:
+            raise FileNotFoundError("the continuation needs zero-gravity seeds: run the scan "
+                                    "stage too, or pass --seeds SCAN.h5")
+        branches = run_continuation_stage(cases, controls, eq, quiet, aero_cache)
     tables, _ = _aero_for(config, aero_cache)
     with atomic_h5(out_path, overwrite=overwrite) as f:
         write_provenance(f, provenance(tables.sha256))
@@ -142,5 +190,7 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
                        scan["fields"], scan["equilibria"],
                        {"step_deg": g.step_deg, "n_candidates": int(scan["equilibria"]["n_candidates"])},
                        sweep_axes=dict(sweeps))
+        if branches is not None:
+            write_branches(f, branches, config.continuation)
     store.remove()
     return out_path

@@ -13,6 +13,7 @@ import itertools
 import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
+from eqscan.continuation.equilibrium import EquilibriumContinuationSettings
 from eqscan.model.aircraft import Aircraft
 from eqscan.scan.driver import ScanSettings
 
@@ -68,6 +69,8 @@ class StudyConfig:
     aircraft: Aircraft = dataclasses.field(default_factory=Aircraft)
     controls: ControlSettings = dataclasses.field(default_factory=ControlSettings)
     scan: ScanSettings = dataclasses.field(default_factory=ScanSettings)
+    continuation: EquilibriumContinuationSettings = dataclasses.field(
+        default_factory=EquilibriumContinuationSettings)
 
     def __post_init__(self):
         check_settings(self)

@@ -167,3 +167,16 @@ def read_equilibria(path_or_group) -> dict[str, np.ndarray]:
         return read(path_or_group)
     with h5py.File(path_or_group, "r") as f:
         return read(f)
+
+
+def read_seeds(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """(controls (cases, 3), equilibria with ``y`` (N, 7) in rad/1/deg and labels) from a
+    scan file, as seeds for the continuation."""
+    eq = read_equilibria(path)
+    with h5py.File(path, "r") as f:
+        g = f["scan"]
+        controls = np.stack([g[n][()] for n in ("da_deg", "de_deg", "dr_deg")], axis=1)
+    y = np.stack([eq[name] for name, _, _ in _STATE_COLUMNS], axis=1)
+    y[:, :2] = np.deg2rad(y[:, :2])
+    eq["y"] = y
+    return controls, eq

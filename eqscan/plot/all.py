@@ -6,6 +6,7 @@ from pathlib import Path
 
 import h5py
 
+from eqscan.plot.branches import plot_fig2
 from eqscan.plot.scan import plot_fig1
 
 
@@ -17,8 +18,11 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
     with h5py.File(h5_path, "r") as f:
         n_controls = f["scan/case"].shape[0] if "scan" in f else 0
         has_fields = "scan" in f and "sigma_q" in f["scan"]
+        has_branches = "continuation/branches" in f and len(f["continuation/branches"]) > 0
     if has_fields:
         for k in range(n_controls):
             suffix = "" if n_controls == 1 else f"_case{k:03d}"
             written.append(plot_fig1(h5_path, out_dir / f"fig1_scan{suffix}.png", k))
+    if has_branches:
+        written.append(plot_fig2(h5_path, out_dir / "fig2_continuation.png"))
     return written
