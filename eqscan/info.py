@@ -18,6 +18,7 @@ def summary(h5_path) -> str:
             if key in a:
                 lines.append(f"{key}: {a[key]}")
         has_scan = "scan" in f
+        has_branches = "continuation/branches" in f
     if has_scan:
         lines += _cases(h5_path)
         eq = read_equilibria(h5_path)
@@ -29,6 +30,8 @@ def summary(h5_path) -> str:
                          f"{eq['alpha_deg'][i]:10.4f} {eq['beta_deg'][i]:9.4f} "
                          f"{eq['p_hat'][i]:9.5f} {eq['q_hat'][i]:9.5f} {eq['r_hat'][i]:9.5f} "
                          f"{eq['C_T'][i]:8.4f} {eq['n_unstable'][i]:7d} {eq['residual'][i]:9.1e}")
+    if has_branches:
+        lines += _branches(h5_path)
     return "\n".join(lines)
 
 
@@ -43,4 +46,30 @@ def _cases(h5_path) -> list[str]:
         cols.update({k[len("sweep_"):]: g[k][()] for k in g if k.startswith("sweep_")})
     out = ["\n## cases", "case " + " ".join(f"{k:>16s}" for k in cols)]
     out += [f"{i:4d} " + " ".join(f"{v[i]:16.6g}" for v in cols.values()) for i in range(n)]
+    return out
+
+
+def _branches(h5_path) -> list[str]:
+    """One line per continuation branch: helix sense, speeds and thrusts in the feasible
+    window, stability, special points, end reason."""
+    import numpy as np
+
+    from eqscan.io.branches import read_branches
+    out = ["\n## continuation branches",
+           "label  points  helix       V_e feasible (m/s)   T feasible (kN)  unstable  special  end"]
+    for label, br in read_branches(h5_path).items():
+        c = br["columns"]
+        ok = c["feasible"].astype(bool)
+        gamma = np.nanmedian(c["gamma_rad"][1:]) if len(c["gamma_rad"]) > 1 else 0.0
+        helix = "climbing" if gamma > 0 else "descending"
+        if ok.any():
+            V = f"{c['V_e_mps'][ok].min():7.1f} … {c['V_e_mps'][ok].max():6.1f}"
+            T = f"{c['T_N'][ok].min() / 1e3:6.1f} … {c['T_N'][ok].max() / 1e3:6.1f}"
+            nu = f"{c['n_unstable'][ok].min()}–{c['n_unstable'][ok].max()}"
+        else:
+            V, T, nu = "      none      ", "     none      ", "-"
+        kinds = br["special"].get("kind", []) if br["special"] else []
+        special = ",".join(k for k in kinds if k not in ("start", "end", "bound")) or "-"
+        out.append(f"{label:5s} {len(ok):7d}  {helix:10s} {V:>20s} {T:>17s} {nu:>9s}  "
+                   f"{special:7s}  {br['attrs']['end_reason']}")
     return out
