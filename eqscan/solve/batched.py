@@ -1,0 +1,429 @@
+"""Many starts of one square system ``f(x) = 0``, solved by a refilled pool of lanes.
+
+A vmapped ``while_loop`` runs until its slowest element stops, so a batch where most
+starts converge in 8 iterations and a few take 100 spends most of its time on finished
+starts. Here a pool of ``pool_size`` lanes (compiled once) runs inside one jitted
+``while_loop``; after every iteration the lanes that stopped write their result to an
+output buffer and take the next start from a device-side queue (``16 * pool_size``
+starts), so lanes stay busy. The host refills the queue and collects the records between
+calls (at most ``iters_per_call`` iterations each). Each lane's arithmetic depends on its
+own start only: the solver's small linear algebra and sums are unrolled, and ``f`` is
+evaluated in blocks of 32 lanes so that XLA compiles it for the same shapes. Results are
+then bitwise the same whatever the pool size, ``iters_per_call`` or the chunking of the
+starts (tested; it rests on XLA compiling identical code for identical shapes).
+
+One *iteration* is one evaluation of ``f`` and its Jacobian at a trial point; rejected
+trials count. Methods:
+
+* ``"lm"`` (default): Levenberg-Marquardt in ``z``, solving
+  ``(J^T J + lambda d I) h = -J^T f`` by Cholesky (``d`` = max diag(J^T J) at the start),
+  accepting a step whose gain ratio exceeds 1e-4, with Nielsen's update of ``lambda``.
+  It regularises singular Jacobians, so it never returns SINGULAR.
+* ``"newton"``: Newton direction ``J h = -f`` by LU with partial pivoting, backtracking on
+  ``|f|^2`` (one trial per iteration); SINGULAR when the LU pivot ratio is below ``sing_tol``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterator
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from eqscan._settings import ConfigError, check_settings, setting
+from eqscan.solve.newton import (check_square, cho_solve_small, lu_solve_small,
+                                 normal_equations, residual_and_jacobian, row_dot,
+                                 stationary)
+from eqscan.solve.status import FRESH, IDLE, RUNNING, Status
+
+_ARMIJO = 1e-4
+_GAIN_MIN = 1e-4        # LM: accept a step whose gain ratio exceeds this
+_LAMBDA_MIN = 1e-12     # LM: damping floor, in units of d
+_LAMBDA_MAX = 1e16      # LM: stalled beyond this damping
+_ALPHA_MIN = 1e-12      # Newton: stalled below this step fraction
+_EVAL_BLOCK = 32        # lanes per evaluation of f; pool_size is a multiple, >= 2 blocks
+_QUEUE = 16              # starts queued on the device per call, in units of pool_size
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchSettings:
+    """Settings of :func:`solve_batch` (TOML table ``[solve]``)."""
+
+    method: str = setting("lm", choices=("lm", "newton"), doc="globalisation, see module doc")
+    tol: float = setting(1e-10, lo=0.0, hi=1.0, doc="CONVERGED when max_i |f_i(x)| <= tol")
+    gtol: float = setting(1e-4, lo=0.0, hi=1.0,
+                          doc="LOCAL_MIN when |J^T f|_inf <= gtol |f|_2^2 (scaled x)")
+    max_iter: int = setting(100, lo=1, hi=1_000_000,
+                            doc="residual+Jacobian evaluations per start")
+    max_bad_trials: int = setting(8, lo=0, hi=1_000_000,
+                                  doc="trial points out of range or non-finite allowed per start")
+    x_max: float = setting(1e8, lo=1.0, doc="DIVERGED when max_i |x_i / x_scale_i| > x_max")
+    sing_tol: float = setting(1e-14, lo=0.0, hi=1.0,
+                              doc="newton: SINGULAR when the LU pivot ratio is below this")
+    lambda0: float = setting(1e-3, lo=1e-12, hi=1e12, doc="lm: initial damping, in units of d")
+    pool_size: int = setting(256, lo=2 * _EVAL_BLOCK, hi=1 << 20,
+                             doc=f"lanes advanced together, a multiple of {_EVAL_BLOCK}")
+    iters_per_call: int = setting(64, lo=1, hi=1_000_000,
+                                  doc="most iterations per jitted call (host round trip)")
+
+    def __post_init__(self):
+        check_settings(self, "solve.")
+        if self.pool_size % _EVAL_BLOCK:
+            raise ConfigError(f"solve.pool_size = {self.pool_size}: expected a multiple of "
+                              f"{_EVAL_BLOCK}")
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchResult:
+    """Per-start results on the host, in the order of the starts."""
+
+    x: np.ndarray               # (N, n) last iterate
+    status: np.ndarray          # (N,) int8 :class:`Status` codes
+    iterations: np.ndarray      # (N,) int32 iterations (f+J evaluations after the start)
+    residual_norm: np.ndarray   # (N,) max_i |f_i(x)|
+
+
+# --------------------------------------------------------------------------- lane state
+class _LM(NamedTuple):
+    a: jax.Array        # (C, n, n) J^T J at the current point
+    d: jax.Array        # (C,) damping unit: max diag(J^T J) at the start
+    lam: jax.Array      # (C,) damping, in units of d
+    nu: jax.Array       # (C,) growth factor of lam after a rejection
+
+
+class _Newton(NamedTuple):
+    dz: jax.Array       # (C, n) Newton direction at the current point
+    alpha: jax.Array    # (C,) step fraction of the next trial
+    ratio: jax.Array    # (C,) LU pivot ratio at the current point
+
+
+class _Lanes(NamedTuple):
+    z: jax.Array        # (C, n) current point, scaled
+    cost: jax.Array     # (C,) 0.5 |f|^2
+    res: jax.Array      # (C,) max |f|
+    g: jax.Array        # (C, n) J^T f
+    it: jax.Array       # (C,) int32
+    bad: jax.Array      # (C,) int32 out-of-range / non-finite trials so far
+    status: jax.Array   # (C,) int32: Status, RUNNING, FRESH or IDLE
+    method: _LM | _Newton
+
+
+def _empty_lanes(c: int, n: int, method: str) -> _Lanes:
+    zf = lambda *s: jnp.zeros(s)
+    m = (_LM(zf(c, n, n), zf(c), zf(c), zf(c)) if method == "lm"
+         else _Newton(zf(c, n), zf(c), zf(c)))
+    zi = lambda: jnp.zeros(c, jnp.int32)      # distinct buffers: the pool is donated
+    return _Lanes(zf(c, n), zf(c), zf(c), zf(c, n), zi(), zi(), jnp.full(c, IDLE, jnp.int32), m)
+
+
+class _Static(NamedTuple):
+    """Hashable static part of the compiled pool."""
+
+    f: Callable
+    in_range: Callable | None
+    method: str
+
+
+class _Tols(NamedTuple):
+    """Numerical settings, traced (changing them does not recompile)."""
+
+    tol: jax.Array
+    gtol: jax.Array
+    max_iter: jax.Array
+    max_bad: jax.Array
+    x_max: jax.Array
+    sing_tol: jax.Array
+    lambda0: jax.Array
+
+    @classmethod
+    def of(cls, s: BatchSettings) -> _Tols:
+        return cls(*(jnp.asarray(v) for v in (s.tol, s.gtol, s.max_iter, s.max_bad_trials,
+                                               s.x_max, s.sing_tol, s.lambda0)))
+
+
+# --------------------------------------------------------------------------- one iteration
+def _propose(lanes: _Lanes):
+    """Step ``h`` (C, n) and, for LM, the predicted decrease of 0.5 |f|^2."""
+    m = lanes.method
+    if isinstance(m, _LM):
+        mu = m.lam * m.d
+        h = cho_solve_small(m.a + mu[:, None, None] * jnp.eye(m.a.shape[1]), -lanes.g)
+        pred = 0.5 * row_dot(h, mu[:, None] * h - lanes.g)
+        return h, pred
+    return m.alpha[:, None] * m.dz, jnp.zeros_like(lanes.cost)
+
+
+def _update_lm(m: _LM, fresh, good, cost, cost_t, pred, a_t, lambda0):
+    rho = (cost - cost_t) / pred
+    accept = good & (cost_t < cost) & (rho > _GAIN_MIN)
+    diag_t = jnp.diagonal(a_t, axis1=1, axis2=2)
+    lam = jnp.where(accept, m.lam * jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3),
+                    m.lam * m.nu)
+    nu = jnp.where(accept, 2.0, 2.0 * m.nu)
+    # Identity damping in z, sized by max diag(J^T J) at the start (Moré's scaling by the
+    # running max of diag(J^T J) was measured to creep towards local minima far slower).
+    d = jnp.where(fresh, jnp.max(diag_t, axis=1) + 1e-300, m.d)
+    lam = jnp.where(fresh, lambda0, jnp.maximum(lam, _LAMBDA_MIN))
+    accept = accept | fresh
+    new = _LM(jnp.where(accept[:, None, None], a_t, m.a), d, lam, jnp.where(fresh, 2.0, nu))
+    return accept, new, lam > _LAMBDA_MAX
+
+
+def _update_newton(m: _Newton, fresh, good, cost, cost_t, jac_t, f_t):
+    alpha = m.alpha
+    accept = good & (cost_t <= cost * (1.0 - 2.0 * _ARMIJO * alpha)) | fresh
+    dz_t, ratio_t = lu_solve_small(jac_t, -f_t)
+    quad = cost * alpha**2 / (cost_t - cost + 2.0 * cost * alpha)
+    quad = jnp.where(good & (quad > 0), quad, 0.5 * alpha)
+    alpha = jnp.where(accept, 1.0, jnp.clip(quad, 0.1 * alpha, 0.5 * alpha))
+    new = _Newton(jnp.where(accept[:, None], dz_t, m.dz), alpha,
+                  jnp.where(accept, ratio_t, m.ratio))
+    return accept, new, alpha < _ALPHA_MIN
+
+
+def _iterate(lanes: _Lanes, scale, args, st: _Static, tl: _Tols) -> _Lanes:
+    """One trial per active lane: evaluate, accept or reject, update the status."""
+    fresh = lanes.status == FRESH
+    active = fresh | (lanes.status == RUNNING)
+    h, pred = _propose(lanes)
+    h = jnp.where(fresh[:, None] | ~jnp.isfinite(h), 0.0, h)
+    z_t = lanes.z + h
+    fz = lambda z: st.f(z * scale, *args)
+    fjac = residual_and_jacobian(fz)
+    inside_at = ((lambda z: jnp.bool_(True)) if st.in_range is None
+                 else (lambda z: jnp.asarray(st.in_range(z * scale), bool)))
+    # f in blocks of _EVAL_BLOCK lanes, looped (>= 2 trips): XLA then compiles f for the
+    # same shapes whatever the pool size, so a matmul or a sum inside f rounds the same way.
+    jac_t, f_t, inside = lax.map(lambda z: (*fjac(z), inside_at(z)), z_t,
+                                 batch_size=_EVAL_BLOCK)
+    finite = jnp.all(jnp.isfinite(f_t), axis=1) & jnp.all(jnp.isfinite(jac_t), axis=(1, 2))
+    good = inside & finite
+    cost_t = 0.5 * row_dot(f_t, f_t)
+    a_t, g_t = normal_equations(jac_t, f_t)
+
+    if st.method == "lm":
+        accept, m, stalled = _update_lm(lanes.method, fresh, good, lanes.cost, cost_t, pred,
+                                        a_t, tl.lambda0)
+        singular = jnp.zeros_like(fresh)
+    else:
+        accept, m, stalled = _update_newton(lanes.method, fresh, good, lanes.cost, cost_t,
+                                            jac_t, f_t)
+        singular = (m.ratio < tl.sing_tol) | ~jnp.all(jnp.isfinite(m.dz), axis=1)
+
+    pick = lambda new, old: jnp.where(accept.reshape(accept.shape + (1,) * (new.ndim - 1)),
+                                      new, old)
+    z, g = pick(z_t, lanes.z), pick(g_t, lanes.g)
+    cost, res = pick(cost_t, lanes.cost), pick(jnp.max(jnp.abs(f_t), axis=1), lanes.res)
+    it = lanes.it + (active & ~fresh)
+    bad = lanes.bad + (active & ~fresh & ~good)
+    g_inf = jnp.max(jnp.abs(g), axis=1)
+
+    s = jnp.full_like(lanes.status, RUNNING)
+    s = jnp.where(it >= tl.max_iter, Status.MAX_ITER, s)
+    s = jnp.where(stalled, jnp.where(stationary(g_inf, cost, jnp.sqrt(tl.gtol)),
+                                     Status.LOCAL_MIN, Status.MAX_ITER), s)
+    s = jnp.where(singular, Status.SINGULAR, s)
+    s = jnp.where(stationary(g_inf, cost, tl.gtol), Status.LOCAL_MIN, s)
+    s = jnp.where(jnp.max(jnp.abs(z), axis=1) > tl.x_max, Status.DIVERGED, s)
+    s = jnp.where(bad > tl.max_bad, jnp.where(inside, Status.DIVERGED, Status.OUT_OF_RANGE), s)
+    s = jnp.where(res <= tl.tol, Status.CONVERGED, s)
+    s = jnp.where(fresh & ~finite, Status.DIVERGED, s)
+    s = jnp.where(fresh & ~inside, Status.OUT_OF_RANGE, s)
+
+    new = _Lanes(z, cost, res, g, it, bad, s, m)
+    keep = lambda a, b: jnp.where(active.reshape(active.shape + (1,) * (a.ndim - 1)), a, b)
+    return jax.tree.map(keep, new, lanes)
+
+
+class _Pool(NamedTuple):
+    """Device side of the pool: lanes, who owns them, and the records of finished starts."""
+
+    lanes: _Lanes
+    owner: jax.Array        # (C,) int64 start index held by each lane, -1 if idle
+    taken: jax.Array        # () int32 queue entries loaded so far in this call
+    n_out: jax.Array        # () int32 records written so far in this call
+    out_idx: jax.Array      # (Q + C,) start index of each record
+    out_z: jax.Array        # (Q + C, n)
+    out_status: jax.Array   # (Q + C,) int32
+    out_it: jax.Array       # (Q + C,) int32
+    out_res: jax.Array      # (Q + C,)
+
+
+def _retire_and_refill(p: _Pool, queue_z, queue_idx, n_queue) -> _Pool:
+    """Record the lanes that stopped and load the next queued starts into free lanes."""
+    l = p.lanes
+    done = (p.owner >= 0) & (l.status >= 0)
+    slot = jnp.where(done, p.n_out + jnp.cumsum(done) - 1, p.out_idx.shape[0])  # past end: drop
+    put = lambda buf, v: buf.at[slot].set(v, mode="drop")
+    free = done | (p.owner < 0)
+    q = p.taken + jnp.cumsum(free) - 1
+    take = free & (q < n_queue)
+    q = jnp.clip(q, 0, queue_idx.shape[0] - 1)
+    zero = jnp.zeros_like(l.it)
+    status = jnp.where(take, FRESH, jnp.where(free, IDLE, l.status))
+    lanes = l._replace(z=jnp.where(take[:, None], queue_z[q], l.z), status=status,
+                       it=jnp.where(take, zero, l.it), bad=jnp.where(take, zero, l.bad))
+    return _Pool(lanes, jnp.where(take, queue_idx[q], jnp.where(free, -1, p.owner)),
+                 p.taken + jnp.sum(take, dtype=jnp.int32),
+                 p.n_out + jnp.sum(done, dtype=jnp.int32), put(p.out_idx, p.owner),
+                 put(p.out_z, l.z), put(p.out_status, l.status), put(p.out_it, l.it),
+                 put(p.out_res, l.res))
+
+
+def _advance_impl(lanes, owner, queue_z, queue_idx, n_queue, more, n_iter, scale, args,
+                  tl: _Tols, st: _Static) -> _Pool:
+    """Iterate, retiring and refilling lanes after every iteration, until ``n_iter``
+    iterations, no lane busy, or the queue is empty while the host holds ``more`` starts."""
+    q, c = queue_idx.shape[0], owner.shape[0]
+    z0 = lambda *s, dt=float: jnp.zeros((q + c,) + s, dt)
+    p = _Pool(lanes, owner, jnp.int32(0), jnp.int32(0), jnp.full(q + c, -1, owner.dtype),
+              z0(lanes.z.shape[1]), z0(dt=jnp.int32), z0(dt=jnp.int32), z0())
+    p = _retire_and_refill(p, queue_z, queue_idx, n_queue)
+
+    def busy(carry):
+        k, p = carry
+        starved = more & (p.taken >= n_queue) & jnp.any(p.owner < 0)
+        return (k < n_iter) & jnp.any(p.owner >= 0) & ~starved
+
+    def step(carry):
+        k, p = carry
+        p = p._replace(lanes=_iterate(p.lanes, scale, args, st, tl))
+        return k + 1, _retire_and_refill(p, queue_z, queue_idx, n_queue)
+
+    return lax.while_loop(busy, step, (jnp.int32(0), p))[1]
+
+
+_advance = jax.jit(_advance_impl, static_argnames="st", donate_argnums=(0, 1))
+
+
+# --------------------------------------------------------------------------- host driver
+def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSettings(),
+                in_range: Callable | None = None, x_scale=None,
+                progress: Callable[[int, int], None] | None = None) -> BatchResult:
+    """Solve ``f(x, *args) = 0`` from every start in ``x0``; never raises for a bad start.
+
+    ``f`` maps ``x`` (n,) to (n,) and must be a pure JAX function; pass the same function
+    object on each call to reuse the compiled pool (``args`` are traced, so they may change).
+    ``x0`` is an (N, n) array or an iterable of (m_i, n) chunks, read lazily (an object
+    with an ``n_total`` attribute, such as :class:`eqscan.multistart.starts.StartChunks`,
+    tells ``progress`` the total). ``in_range(x) -> bool`` marks the valid domain; trial
+    points outside it are rejected (see ``max_bad_trials``). ``x_scale`` (n,) makes
+    ``z = x / x_scale`` of order one; the tests on ``gtol`` and ``x_max`` and the damping
+    act on ``z``. ``progress(done, total)`` is called from the host after each call
+    (``total`` counts the starts read so far when the input does not say).
+
+    Memory: the pool holds ``pool_size`` lanes of O(n^2) each; results take O(N n).
+    """
+    feed = _Feed(x0)
+    n, s = feed.n, settings
+    scale = np.ones(n) if x_scale is None else np.broadcast_to(
+        np.asarray(x_scale, dtype=float), (n,)).copy()
+    out_shape = jax.eval_shape(lambda x: f(x, *args), jax.ShapeDtypeStruct((n,), float)).shape
+    check_square(out_shape, n, "solve_batch")
+    st, tl = _Static(f, in_range, s.method), _Tols.of(s)
+    c = s.pool_size
+    lanes, owner = _empty_lanes(c, n, s.method), jnp.full(c, -1, jnp.int64)
+    out, busy, done = _Results(n, feed.total), 0, 0
+    while True:
+        idx, starts = feed.peek(_QUEUE * c)
+        if idx.size == 0 and busy == 0:
+            break
+        queue_z, queue_idx = np.zeros((_QUEUE * c, n)), np.full(_QUEUE * c, -1, np.int64)
+        queue_z[:idx.size], queue_idx[:idx.size] = starts / scale, idx
+        p = _advance(lanes, owner, jnp.asarray(queue_z), jnp.asarray(queue_idx),
+                     jnp.int32(idx.size), jnp.bool_(feed.has_more(idx.size)),
+                     jnp.int32(s.iters_per_call), jnp.asarray(scale), args, tl, st)
+        lanes, owner = p.lanes, p.owner
+        taken, n_out, *rec = jax.device_get((p.taken, p.n_out, p.out_idx, p.out_z,
+                                             p.out_status, p.out_it, p.out_res))
+        rec = [r[:n_out] for r in rec]      # slice on the host: no new shapes to compile
+        out.put(rec[0], rec[1] * scale, *rec[2:])
+        feed.consume(taken)
+        busy += taken - n_out
+        done += n_out
+        if progress is not None and n_out:
+            progress(done, feed.total if feed.total is not None else feed.read)
+    return out.result(feed.read)
+
+
+class _Feed:
+    """Starts from an array or an iterable of chunks, handed out in order, read lazily."""
+
+    def __init__(self, x0):
+        if isinstance(x0, (np.ndarray, jax.Array)):
+            arr = np.asarray(x0, dtype=float)
+            if arr.ndim != 2:
+                raise ValueError(f"solve_batch: x0 must have shape (N, n), got {arr.shape}")
+            self.total, chunks = arr.shape[0], iter([arr])
+        else:
+            self.total, chunks = getattr(x0, "n_total", None), iter(x0)
+        self._chunks: Iterator[np.ndarray] = chunks
+        self._buf = np.zeros((0, 0))
+        self.read = 0          # starts consumed so far
+        if not self._fill(1):
+            raise ValueError("solve_batch: x0 holds no starts")
+        self.n = self._buf.shape[1]
+
+    def _fill(self, m: int) -> bool:
+        """Read chunks until at least ``m`` starts are buffered; False if there are fewer."""
+        parts = [self._buf] if self._buf.size else []
+        have = self._buf.shape[0]
+        while have < m:
+            chunk = next(self._chunks, None)
+            if chunk is None:
+                break
+            chunk = np.asarray(chunk, dtype=float)
+            if chunk.ndim != 2 or (parts and chunk.shape[1] != parts[0].shape[1]):
+                raise ValueError(f"solve_batch: chunk of shape {chunk.shape} does not match")
+            parts.append(chunk)
+            have += chunk.shape[0]
+        if parts:
+            self._buf = np.concatenate(parts) if len(parts) > 1 else parts[0]
+        return have >= m
+
+    def peek(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """Indices and values of up to ``m`` next starts, not yet consumed."""
+        self._fill(m)
+        starts = self._buf[:m]
+        return np.arange(self.read, self.read + starts.shape[0]), starts
+
+    def has_more(self, m: int) -> bool:
+        """Whether more than ``m`` starts remain."""
+        return self._fill(m + 1)
+
+    def consume(self, m: int) -> None:
+        self._buf = self._buf[m:]
+        self.read += m
+
+
+class _Results:
+    """Host arrays of the results, grown by doubling when the total is not known."""
+
+    def __init__(self, n: int, total: int | None):
+        self._cap = total if total is not None else 1 << 12
+        self.x = np.full((self._cap, n), np.nan)
+        self.status = np.full(self._cap, -1, np.int8)
+        self.it = np.zeros(self._cap, np.int32)
+        self.res = np.full(self._cap, np.nan)
+
+    def put(self, idx, x, status, it, res):
+        if idx.size and idx.max() >= self._cap:
+            self._grow(int(idx.max()) + 1)
+        self.x[idx], self.status[idx], self.it[idx], self.res[idx] = x, status, it, res
+
+    def _grow(self, need: int):
+        cap = max(need, 2 * self._cap)
+        for name in ("x", "status", "it", "res"):
+            old = getattr(self, name)
+            new = np.empty((cap,) + old.shape[1:], old.dtype)
+            new[:old.shape[0]] = old
+            setattr(self, name, new)
+        self._cap = cap
+
+    def result(self, count: int) -> BatchResult:
+        return BatchResult(self.x[:count], self.status[:count], self.it[:count],
+                           self.res[:count])

@@ -1,0 +1,229 @@
+"""Newton's method for one square system ``f(x) = 0``, with a backtracking line search.
+
+Pure and jittable: ``jax.vmap(lambda x0: newton(f, x0))`` solves many starts, though a
+vmapped loop runs until its slowest start stops (use :func:`eqscan.solve.solve_batch`
+for large batches). Used to refine zero crossings and to verify equilibria.
+
+The small dense linear algebra (``n <= 10``) is chosen by measurement: Cholesky and the
+normal equations are written out element by element (faster than ``jnp.linalg`` on batches
+of small matrices on CPU, and the same floating-point operations whatever the batch size);
+LU uses LAPACK, which matched or beat an unrolled elimination with pivoting.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from eqscan.solve.status import RUNNING, Status
+
+_ARMIJO = 1e-4          # sufficient decrease of |f|^2 along the step
+_MAX_HALVINGS = 40      # line-search trials per Newton step
+SING_TOL = 1e-14        # SINGULAR when min |u_kk| / max |u_kk| of the LU of J is below this
+
+
+class Solution(NamedTuple):
+    """Result of :func:`newton` (a PyTree, so it vmaps)."""
+
+    x: jax.Array                  # (n,) last iterate
+    status: jax.Array             # () int8, a :class:`Status` code
+    iterations: jax.Array         # () int32, Newton steps taken
+    residual_norm: jax.Array      # () max_i |f_i(x)|
+
+
+# --------------------------------------------------------------------------- linear algebra
+def lu_solve_small(a: jax.Array, b: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Solve ``a x = b`` by LU with partial pivoting (LAPACK ``getrf``, one matrix at a time).
+
+    ``a`` (..., n, n), ``b`` (..., n). Returns ``x`` and the pivot ratio
+    ``min_k |u_kk| / max_k |u_kk|`` (0 for an exactly singular ``a``; ``x`` is then non-finite).
+    For n = 8 this measured as fast as an unrolled elimination and beat it for larger batches.
+    """
+    lu, piv = jax.scipy.linalg.lu_factor(a)
+    x = jax.scipy.linalg.lu_solve((lu, piv), b[..., None])[..., 0]
+    d = jnp.abs(jnp.diagonal(lu, axis1=-2, axis2=-1))
+    ratio = jnp.min(d, axis=-1) / jnp.max(d, axis=-1)
+    return x, jnp.where(jnp.isfinite(ratio), ratio, 0.0)
+
+
+def cho_solve_small(m: jax.Array, b: jax.Array) -> jax.Array:
+    """Solve ``m x = b`` for symmetric positive definite ``m`` (..., n, n) by unrolled Cholesky.
+
+    Measured 2-8x faster than ``jnp.linalg.solve`` or ``cho_factor``/``cho_solve`` on
+    batches of 1024-16384 matrices with n = 8 (2-core CPU, JAX 0.10.2).
+    """
+    n = m.shape[-1]
+    low = [[None] * n for _ in range(n)]
+    for j in range(n):
+        d = jnp.sqrt(m[..., j, j] - sum(low[j][k] * low[j][k] for k in range(j)))
+        low[j][j] = d
+        inv = 1.0 / d
+        for i in range(j + 1, n):
+            low[i][j] = (m[..., i, j] - sum(low[i][k] * low[j][k] for k in range(j))) * inv
+    y = [None] * n
+    for i in range(n):
+        y[i] = (b[..., i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
+    return jnp.stack(x, axis=-1)
+
+
+def normal_equations(jac: jax.Array, f: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(J^T J, J^T f)`` for ``jac`` (..., n, n), ``f`` (..., n), summed in a fixed order."""
+    n = jac.shape[-1]
+    col = [[jac[..., k, i] for k in range(n)] for i in range(n)]     # col[i][k] = J_ki
+    a = [[None] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i, n):
+            a[i][j] = a[j][i] = sum(col[i][k] * col[j][k] for k in range(n))
+    g = [sum(col[i][k] * f[..., k] for k in range(n)) for i in range(n)]
+    return jnp.stack([jnp.stack(r, -1) for r in a], -2), jnp.stack(g, -1)
+
+
+# --------------------------------------------------------------------------- helpers
+def row_dot(a: jax.Array, b: jax.Array) -> jax.Array:
+    """``sum_k a[..., k] b[..., k]`` added left to right: XLA may reorder ``jnp.sum`` by
+    shape (it did above ~500 rows), which would make a lane's result depend on the batch."""
+    out = a[..., 0] * b[..., 0]
+    for k in range(1, a.shape[-1]):
+        out = out + a[..., k] * b[..., k]
+    return out
+
+
+def residual_and_jacobian(fz: Callable[[jax.Array], jax.Array]):
+    """``z -> (f(z), J(z))`` by forward-mode autodiff, sharing the primal evaluation."""
+    return jax.jacfwd(lambda z: (fz(z), fz(z)), has_aux=True)
+
+
+def scaled_problem(f, args, x_scale, n: int):
+    """The residual in scaled variables ``z = x / x_scale`` and the scale as an (n,) array."""
+    scale = jnp.ones(n) if x_scale is None else jnp.broadcast_to(
+        jnp.asarray(x_scale, dtype=float), (n,))
+    return (lambda z: f(z * scale, *args)), scale
+
+
+def check_square(f_shape, n: int, who: str) -> None:
+    if tuple(f_shape) != (n,):
+        raise ValueError(f"{who}: f(x) must return shape ({n},) for x of shape ({n},), "
+                         f"got {tuple(f_shape)}")
+
+
+def stationary(g_inf, cost, gtol):
+    """``|J^T f|_inf <= gtol |f|_2^2``: no first-order decrease over a unit scaled step."""
+    return g_inf <= gtol * 2.0 * cost
+
+
+# --------------------------------------------------------------------------- Newton
+class _State(NamedTuple):
+    z: jax.Array
+    f: jax.Array
+    jac: jax.Array
+    it: jax.Array
+    status: jax.Array
+
+
+def newton(f: Callable, x0, args=(), *, tol: float = 1e-12, max_iter: int = 50,
+           gtol: float = 1e-8, x_max: float = 1e8, x_scale=None,
+           in_range: Callable | None = None) -> Solution:
+    """Solve ``f(x, *args) = 0`` (``n`` equations, ``n`` unknowns) from ``x0`` (n,).
+
+    Each step solves ``J(x) dx = -f(x)`` (``J`` by ``jax.jacfwd``) and backtracks along
+    ``dx`` (quadratic interpolation, factors 0.1-0.5) until ``|f|^2`` decreases by the
+    Armijo fraction; a trial where ``f`` is non-finite or ``in_range(x)`` is false is
+    shortened too. Stops with a :class:`Status`: CONVERGED when ``max|f| <= tol``;
+    LOCAL_MIN when ``|J^T f|_inf <= gtol |f|_2^2`` in ``z = x / x_scale``; SINGULAR when
+    the LU pivot ratio of ``J`` is below ``SING_TOL``; DIVERGED when ``max|z| > x_max``
+    or every trial is non-finite; OUT_OF_RANGE when ``x0`` or every trial is out of range;
+    MAX_ITER after ``max_iter`` steps or when the line search fails elsewhere (LOCAL_MIN
+    if there ``|J^T f|_inf <= sqrt(gtol) |f|_2^2``).
+    """
+    x0 = jnp.asarray(x0, dtype=float)
+    if x0.ndim != 1:
+        raise ValueError(f"newton: x0 must have shape (n,), got {x0.shape}")
+    n = x0.shape[0]
+    fz, scale = scaled_problem(f, args, x_scale, n)
+    check_square(jax.eval_shape(fz, x0).shape, n, "newton")
+    fjac = residual_and_jacobian(fz)
+    ok_at = _range_check(in_range, scale)
+
+    z0 = x0 / scale
+    jac0, f0 = fjac(z0)
+    good0 = jnp.all(jnp.isfinite(f0)) & jnp.all(jnp.isfinite(jac0))
+    st0 = jnp.where(ok_at(z0), jnp.where(good0, RUNNING, Status.DIVERGED), Status.OUT_OF_RANGE)
+    st0 = _classify(st0, f0, jac0, jnp.int32(0), z0, tol, gtol, max_iter, x_max)
+    state = _State(z0, f0, jac0, jnp.int32(0), st0.astype(jnp.int32))
+
+    def step(s: _State) -> _State:
+        dz, ratio = lu_solve_small(s.jac, -s.f)
+        singular = (ratio < SING_TOL) | ~jnp.all(jnp.isfinite(dz))
+        z_t, ls_status = _line_search(fz, ok_at, s.z, s.f, jnp.where(singular, 0.0, dz),
+                                      ~singular)
+        jac_t, f_t = fjac(z_t)
+        it = s.it + 1
+        st = _classify(jnp.int32(RUNNING), f_t, jac_t, it, z_t, tol, gtol, max_iter, x_max)
+        near_stationary = stationary(jnp.max(jnp.abs(normal_equations(s.jac, s.f)[1])),
+                                     0.5 * row_dot(s.f, s.f), jnp.sqrt(gtol))
+        stalled = jnp.where(near_stationary, Status.LOCAL_MIN, Status.MAX_ITER)
+        st = jnp.where(ls_status == RUNNING, st,
+                       jnp.where(ls_status == Status.MAX_ITER, stalled, ls_status))
+        new = _State(z_t, f_t, jac_t, it, st.astype(jnp.int32))
+        stop_singular = s._replace(status=jnp.int32(Status.SINGULAR))
+        return jax.tree.map(lambda a, b: jnp.where(singular, a, b), stop_singular, new)
+
+    s = lax.while_loop(lambda s: s.status == RUNNING, step, state)
+    return Solution(s.z * scale, s.status.astype(jnp.int8), s.it, jnp.max(jnp.abs(s.f)))
+
+
+def _range_check(in_range, scale):
+    if in_range is None:
+        return lambda z: jnp.bool_(True)
+    return lambda z: jnp.asarray(in_range(z * scale), dtype=bool)
+
+
+def _classify(st, f, jac, it, z, tol, gtol, max_iter, x_max):
+    """Status after an accepted step (``st`` carries a status decided earlier)."""
+    cost = 0.5 * row_dot(f, f)
+    _, g = normal_equations(jac, f)
+    st = jnp.where((st == RUNNING) & (it >= max_iter), Status.MAX_ITER, st)
+    st = jnp.where((st == RUNNING) & stationary(jnp.max(jnp.abs(g)), cost, gtol),
+                   Status.LOCAL_MIN, st)
+    st = jnp.where((st == RUNNING) & (jnp.max(jnp.abs(z)) > x_max), Status.DIVERGED, st)
+    return jnp.where(jnp.max(jnp.abs(f)) <= tol, Status.CONVERGED, st)
+
+
+def _line_search(fz, ok_at, z, f, dz, active):
+    """Backtrack from ``z + dz``; returns the trial point and RUNNING, or ``z`` and a status
+    (MAX_ITER standing for "no sufficient decrease")."""
+    cost = 0.5 * row_dot(f, f)
+
+    def trial(alpha):
+        z_t = z + alpha * dz
+        f_t = fz(z_t)
+        cost_t = 0.5 * row_dot(f_t, f_t)
+        return z_t, cost_t, ok_at(z_t), jnp.isfinite(cost_t)
+
+    def accepted(c):
+        alpha, (z_t, cost_t, inside, finite), k = c
+        return inside & finite & (cost_t <= cost * (1.0 - 2.0 * _ARMIJO * alpha))
+
+    def cond(c):
+        return active & ~accepted(c) & (c[2] < _MAX_HALVINGS)
+
+    def body(c):
+        alpha, (z_t, cost_t, inside, finite), k = c
+        # minimiser of the quadratic through cost(0), cost'(0) = -2 cost and cost(alpha)
+        quad = cost * alpha**2 / (cost_t - cost + 2.0 * cost * alpha)
+        quad = jnp.where(inside & finite & (quad > 0), quad, 0.5 * alpha)
+        alpha = jnp.clip(quad, 0.1 * alpha, 0.5 * alpha)
+        return alpha, trial(alpha), k + 1
+
+    c = lax.while_loop(cond, body, (jnp.float64(1.0), trial(1.0), 0))
+    _, (z_t, _, inside, finite), _ = c
+    fail = jnp.where(~inside, Status.OUT_OF_RANGE,
+                     jnp.where(~finite, Status.DIVERGED, Status.MAX_ITER))
+    ok = accepted(c)
+    return jnp.where(ok, z_t, z), jnp.where(ok, RUNNING, fail).astype(jnp.int32)

@@ -1,0 +1,202 @@
+"""Generic solvers on manufactured problems with known roots (eqscan.solve)."""
+
+import itertools
+
+import eqscan  # noqa: F401  (float64)
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from eqscan._settings import ConfigError
+from eqscan.solve import (FLAG_MEANINGS, FLAG_VALUES, STATUS_MEANINGS, BatchSettings, Status,
+                          newton, solve_batch)
+from eqscan.solve.newton import cho_solve_small, lu_solve_small, normal_equations
+
+N_DIM = 8
+ROOTS_1D = np.array([-1.0, 0.5, 1.0])
+MIX = np.eye(N_DIM) + 0.5 * np.random.default_rng(7).normal(size=(N_DIM, N_DIM)) / np.sqrt(N_DIM)
+
+
+def separable(x, mix):
+    """``mix @ g(x)``, g_i = (x_i^2 - 1)(x_i - 0.5): roots are {-1, 0.5, 1}^8 (6561)."""
+    return mix @ ((x**2 - 1.0) * (x - 0.5))
+
+
+def nearest_root(x):
+    return ROOTS_1D[np.argmin(np.abs(x[..., None] - ROOTS_1D), axis=-1)]
+
+
+def cubic_with_local_min(x):
+    """Root x0 = -2.1038 (outside x0 >= -2), local minimum of |f| at x0 = 1 (|f| = 1)."""
+    return jnp.stack([x[0] ** 3 - 3.0 * x[0] + 3.0, x[1]])
+
+
+def x0_at_least_minus_2(x):
+    return x[0] >= -2.0
+
+
+def inconsistent_linear(x):
+    """Jacobian [[1, 1], [2, 2]] everywhere and no root."""
+    s = x[0] + x[1]
+    return jnp.stack([s - 1.0, 2.0 * s + 1.0])
+
+
+def same_result(a, b):
+    return all(np.array_equal(getattr(a, k), getattr(b, k))
+               for k in ("x", "status", "iterations", "residual_norm"))
+
+
+@pytest.fixture(scope="module")
+def separable_starts():
+    rng = np.random.default_rng(3)
+    roots = np.array(list(itertools.product(ROOTS_1D, repeat=N_DIM)))
+    near = roots + rng.uniform(-0.1, 0.1, roots.shape)
+    far = rng.uniform(-2.0, 2.0, (3000, N_DIM))
+    return roots, np.concatenate([near, far])
+
+
+@pytest.fixture(scope="module")
+def separable_result(separable_starts):
+    return solve_batch(separable, separable_starts[1], (jnp.asarray(MIX),),
+                       settings=BatchSettings(tol=1e-12, pool_size=64))
+
+
+# --------------------------------------------------------------------------- solve_batch
+def test_batch_finds_every_root_and_nothing_else(separable_starts, separable_result):
+    roots, starts = separable_starts
+    r = separable_result
+    assert r.x.shape == starts.shape and r.status.dtype == np.int8
+    ok = r.status == Status.CONVERGED
+    assert ok[:len(roots)].all()
+    err = np.abs(r.x[ok] - nearest_root(r.x[ok])).max(axis=1)
+    assert err.max() <= 1e-10                      # no spurious "root"
+    assert r.residual_norm[ok].max() <= 1e-12
+    found = {tuple(v) for v in nearest_root(r.x[ok])}
+    assert found == {tuple(v) for v in roots}      # all 6561
+
+
+def test_batch_same_results_for_any_chunking_and_pool(separable_starts, separable_result):
+    starts = separable_starts[1][::3]
+    args = (jnp.asarray(MIX),)
+    one = solve_batch(separable, starts, args, settings=BatchSettings(tol=1e-12, pool_size=64))
+    chunks = (c for c in np.array_split(starts, 7))   # generator: total not known up front
+    seven = solve_batch(separable, chunks, args,
+                        settings=BatchSettings(tol=1e-12, pool_size=96, iters_per_call=5))
+    again = solve_batch(separable, starts, args, settings=BatchSettings(tol=1e-12, pool_size=64))
+    assert same_result(one, seven) and same_result(one, again)
+    full = separable_result          # the same starts inside a larger batch
+    assert np.array_equal(full.x[::3], one.x) and np.array_equal(full.status[::3], one.status)
+
+
+def test_batch_local_min_out_of_range_and_diverged():
+    starts = np.array([[1.5, 0.2], [0.5, -1.0], [3.0, 0.0],      # -> local minimum x0 = 1
+                       [-1.5, 0.3],                              # -> root beyond x0 = -2
+                       [-3.0, 0.0],                              # starts out of range
+                       [0.5, np.inf]])                           # non-finite residual
+    r = solve_batch(cubic_with_local_min, starts, in_range=x0_at_least_minus_2)
+    assert list(r.status) == [Status.LOCAL_MIN] * 3 + [Status.OUT_OF_RANGE] * 2 + [Status.DIVERGED]
+    assert np.allclose(r.x[:3, 0], 1.0, atol=1e-2) and np.all(r.residual_norm[:3] > 0.99)
+    assert r.x[3, 0] >= -2.0 and r.iterations[4] == 0 and r.iterations[5] == 0
+    blow_up = solve_batch(cubic_with_local_min, starts[2:3], in_range=x0_at_least_minus_2,
+                          settings=BatchSettings(x_max=2.0))
+    assert blow_up.status[0] == Status.DIVERGED
+
+
+def test_batch_newton_reports_singular_jacobian():
+    r = solve_batch(inconsistent_linear, np.array([[0.3, 0.2], [5.0, -1.0]]),
+                    settings=BatchSettings(method="newton"))
+    assert list(r.status) == [Status.SINGULAR] * 2 and list(r.iterations) == [0, 0]
+
+
+def test_batch_newton_method_solves_separable_system(separable_starts):
+    roots, starts = separable_starts
+    r = solve_batch(separable, starts[:500], (jnp.asarray(MIX),),
+                    settings=BatchSettings(method="newton", tol=1e-12, pool_size=64))
+    ok = r.status == Status.CONVERGED
+    assert ok.all()
+    assert np.abs(r.x[ok] - nearest_root(r.x[ok])).max() <= 1e-10
+
+
+def test_batch_progress_and_scale(separable_starts, separable_result):
+    starts = separable_starts[1][:700]
+    calls = []
+    r = solve_batch(separable, starts, (jnp.asarray(MIX),), x_scale=np.linspace(0.5, 4.0, 8),
+                    settings=BatchSettings(tol=1e-12, pool_size=64),
+                    progress=lambda done, total: calls.append((done, total)))
+    assert calls[-1] == (700, 700) and all(a[0] <= b[0] for a, b in zip(calls, calls[1:]))
+    ok = r.status == Status.CONVERGED
+    assert ok[:500].all() and np.abs(r.x[ok] - nearest_root(r.x[ok])).max() <= 1e-10
+
+
+def test_batch_rejects_bad_input_with_the_value():
+    with pytest.raises(ValueError, match=r"shape \(3,\).*got \(1,\)"):
+        solve_batch(lambda x: x[:1], np.zeros((4, 3)))
+    with pytest.raises(ValueError, match=r"\(N, n\)"):
+        solve_batch(separable, np.zeros(8))
+    for bad in (dict(pool_size=100), dict(method="bfgs"), dict(tol=-1.0), dict(max_iter=0)):
+        with pytest.raises(ConfigError, match="solve." + next(iter(bad))):
+            BatchSettings(**bad)
+
+
+# --------------------------------------------------------------------------- newton
+def circle_hyperbola(x):
+    return jnp.stack([x[0] ** 2 + x[1] ** 2 - 4.0, x[0] * x[1] - 1.0])
+
+
+def test_newton_converges_quadratically_to_1e13():
+    run = jax.jit(lambda x0, k, tol: newton(circle_hyperbola, x0, tol=tol, max_iter=k))
+    x0 = jnp.array([2.0, 0.3])
+    res = [float(run(x0, k, 0.0).residual_norm) for k in range(1, 9)]
+    pairs = [(a, b) for a, b in zip(res, res[1:]) if 1e-14 < b and a < 1e-1]
+    assert len(pairs) >= 2 and all(b <= 10.0 * a * a for a, b in pairs)
+    sol = run(x0, 50, 1e-13)
+    assert sol.status == Status.CONVERGED and sol.residual_norm <= 1e-13
+
+
+def test_newton_jit_vmap_and_eager_agree():
+    starts = jnp.array([[2.0, 0.3], [0.3, 2.0], [-2.0, -0.5], [1.0, 1.0]])
+    batch = jax.jit(jax.vmap(lambda x0: newton(circle_hyperbola, x0)))(starts)
+    for i in (2,):
+        one = newton(circle_hyperbola, starts[i])
+        assert int(one.status) == int(batch.status[i]) == Status.CONVERGED
+        assert int(one.iterations) == int(batch.iterations[i])
+        np.testing.assert_allclose(one.x, batch.x[i], rtol=0, atol=1e-14)
+    assert np.all(np.abs(circle_hyperbola(batch.x[0])) <= 1e-12)
+
+
+def test_newton_statuses():
+    def f_log(x):
+        return jnp.log(x) - 1.0
+    out = jax.vmap(lambda x0: newton(cubic_with_local_min, x0, in_range=x0_at_least_minus_2))(
+        jnp.array([[1.5, 0.1], [-1.5, 0.0], [-3.0, 0.0]]))
+    assert list(out.status) == [Status.LOCAL_MIN] + [Status.OUT_OF_RANGE] * 2
+    assert out.x[1, 0] >= -2.0 and out.iterations[2] == 0
+    assert newton(inconsistent_linear, jnp.array([0.3, 0.2])).status == Status.SINGULAR
+    assert newton(f_log, jnp.array([-1.0])).status == Status.DIVERGED
+    with pytest.raises(ValueError, match=r"shape \(2,\).*got \(1,\)"):
+        newton(lambda x: x[:1], jnp.zeros(2))
+
+
+# --------------------------------------------------------------------------- pieces
+@pytest.mark.parametrize("n", [1, 3, 8])
+def test_small_linear_algebra_matches_numpy(n):
+    rng = np.random.default_rng(n)
+    a = rng.normal(size=(5, n, n)) + 3.0 * np.eye(n)
+    b = rng.normal(size=(5, n))
+    x, ratio = lu_solve_small(jnp.asarray(a), jnp.asarray(b))
+    np.testing.assert_allclose(x, np.linalg.solve(a, b[..., None])[..., 0], rtol=1e-12)
+    assert np.all((ratio > 0) & (ratio <= 1))
+    ata, atb = normal_equations(jnp.asarray(a), jnp.asarray(b))
+    np.testing.assert_allclose(ata, np.einsum("bki,bkj->bij", a, a), rtol=1e-13)
+    np.testing.assert_allclose(atb, np.einsum("bki,bk->bi", a, b), rtol=1e-13, atol=1e-13)
+    spd = np.asarray(ata) + np.eye(n)
+    np.testing.assert_allclose(cho_solve_small(jnp.asarray(spd), jnp.asarray(b)),
+                               np.linalg.solve(spd, b[..., None])[..., 0], rtol=1e-11)
+    assert lu_solve_small(jnp.zeros((n, n)), jnp.ones(n))[1] == 0.0
+
+
+def test_status_meanings_cover_every_code():
+    assert set(STATUS_MEANINGS) == {int(s) for s in Status}
+    assert FLAG_VALUES.dtype == np.int8 and len(FLAG_MEANINGS.split()) == len(Status)
+    assert all(" " not in m for m in STATUS_MEANINGS.values())
