@@ -15,6 +15,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import h5py  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
@@ -42,9 +43,10 @@ def _labels(m: dict, k_all: int) -> list[str]:
     return [f"{k} ({branch[k]})" if branch[k] else str(k) for k in range(k_all)]
 
 
-def plot_multistart(h5_path, out_png, *, seed: int = 0) -> Path:
-    """Draw the figure from ``/multistart`` of ``h5_path`` alone (module docstring)."""
-    m = read_multistart(h5_path)
+def plot_multistart(h5_path, out_png, *, seed: int = 0, parent: str = "/") -> Path:
+    """Draw the figure from ``<parent>/multistart`` of ``h5_path`` alone (module docstring)."""
+    with h5py.File(h5_path, "r") as f:
+        m = read_multistart(f[parent])
     ps, cl, at = m["per_start"], m["clusters"], m["attrs"]
     conv = ps["cluster"] >= 0
     lab, k_all = ps["cluster"][conv], len(cl["count"])
