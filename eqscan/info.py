@@ -32,6 +32,7 @@ def summary(h5_path) -> str:
                          f"{eq['C_T'][i]:8.4f} {eq['n_unstable'][i]:7d} {eq['residual'][i]:9.1e}")
     if has_branches:
         lines += _branches(h5_path)
+    lines += _multistart(h5_path)
     return "\n".join(lines)
 
 
@@ -72,4 +73,30 @@ def _branches(h5_path) -> list[str]:
         special = ",".join(k for k in kinds if k not in ("start", "end", "bound")) or "-"
         out.append(f"{label:5s} {len(ok):7d}  {helix:10s} {V:>20s} {T:>17s} {nu:>9s}  "
                    f"{special:7s}  {br['attrs']['end_reason']}")
+    return out
+
+
+def _multistart(h5_path) -> list[str]:
+    """Unique equilibria of each multistart: basin, speed, state, stability, branch match."""
+    import numpy as np
+
+    from eqscan.io.multistart_file import read_multistart
+    from eqscan.plot.all import multistart_groups
+    out = []
+    with h5py.File(h5_path, "r") as f:
+        for parent in multistart_groups(f):
+            m = read_multistart(f[parent])
+            a, c = m["attrs"], m["clusters"]
+            cc = m["crosscheck"]
+            branch = cc["equilibria"]["branch"] if cc is not None else [""] * len(c["count"])
+            out += [f"\n## multistart {parent if parent != '/' else ''}".rstrip(),
+                    f"T = {a['thrust_N'] / 1e3:.2f} kN, u = ({a['da_deg']:g}, {a['de_deg']:g}, "
+                    f"{a['dr_deg']:g}) deg, {a['n_starts']} starts: {a['status_counts']}",
+                    "cluster  basin   V (m/s)  alpha_deg  beta_deg  symmetric  n_unst  branch"]
+            for k in range(len(c["count"])):
+                out.append(f"{k:7d} {c['count'][k]:6d} {c['V_mps'][k]:9.2f} "
+                           f"{np.rad2deg(c['alpha_rad'][k]):10.3f} "
+                           f"{np.rad2deg(c['beta_rad'][k]):9.3f} "
+                           f"{int(c['symmetric'][k]):10d} {c['n_unstable'][k]:7d}  "
+                           f"{branch[k] or '-'}")
     return out

@@ -20,6 +20,9 @@ from eqscan.io.hdf5 import atomic_h5, write_config
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
 from eqscan.io.branches import write_branches
+from eqscan.io.multistart_file import write_multistart
+from eqscan.multistart.crosscheck import crosscheck
+from eqscan.multistart.run import aircraft_system, refiner, run_multistart
 from eqscan.io.scan_file import equilibrium_labels, read_seeds, write_scan
 from eqscan.model.aero import build_aero
 from eqscan.model.tables import load_tables
@@ -143,6 +146,40 @@ def run_continuation_stage(cases: list[Case], controls: np.ndarray, eq: dict, qu
     return branches
 
 
+def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkStore,
+                         resume: bool, quiet: bool, aero_cache: dict) -> list[tuple]:
+    """The 6-D multistart for every case (control vector of every sweep point), each
+    checkpointed per chunk of starts; cross-checked against this run's branches of the same
+    case. Returns [(case index, result, cross-check or None)]."""
+    out = []
+    for n, case in enumerate(cases):
+        config = case.config
+        _, aero = _aero_for(config, aero_cache)
+        for k, u in enumerate(config.controls.vectors()):
+            index = n * len(config.controls.vectors()) + k
+            s = config.multistart
+            n_chunks = -(-s.n_starts // s.chunk_size)
+            prog = Progress(n_chunks, "multistart" if index == 0 and len(cases) == 1 else
+                            f"multistart case {index}", quiet=quiet, unit="chunks")
+            result = run_multistart(aero, config.aircraft, u, s, progress=prog,
+                                    chunk_store=store, resume=resume, stage=f"multistart{index:04d}")
+            prog.close()
+            out.append((index, result, _crosscheck(result, branches, index, len(cases) > 1 or k,
+                                                   aero, config, u)))
+    return out
+
+
+def _crosscheck(result, branches, index, prefixed, aero, config, u):
+    if not branches:
+        return None
+    prefix = f"c{index}-"
+    mine = {b.label: {"T_N": b.T_N, "V_e_mps": b.V_e_mps, "state": b.state} for b in branches
+            if not prefixed or b.label.startswith(prefix)}
+    system = aircraft_system(aero, config.aircraft, u, config.multistart)
+    return crosscheck(result["clusters"]["x"], mine, result["thrust_N"],
+                      result["reference_speed_mps"], refine=refiner(system, config.multistart))
+
+
 def _problem_for(config: StudyConfig, aero_cache: dict):
     key = ("problem", config.aero, config.aircraft)
     if key not in aero_cache:
@@ -178,6 +215,9 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
             raise FileNotFoundError("the continuation needs zero-gravity seeds: run the scan "
                                     "stage too, or pass --seeds SCAN.h5")
         branches = run_continuation_stage(cases, controls, eq, quiet, aero_cache)
+    multistart = None
+    if "multistart" in stages:
+        multistart = run_multistart_stage(cases, branches, store, resume, quiet, aero_cache)
     tables, _ = _aero_for(config, aero_cache)
     with atomic_h5(out_path, overwrite=overwrite) as f:
         write_provenance(f, provenance(tables.sha256))
@@ -192,5 +232,8 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
                        sweep_axes=dict(sweeps))
         if branches is not None:
             write_branches(f, branches, config.continuation)
+        for index, result, check in multistart or ():
+            parent = f if len(multistart) == 1 else f.require_group(f"cases/case{index:04d}")
+            write_multistart(parent, result, check)
     store.remove()
     return out_path

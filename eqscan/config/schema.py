@@ -15,6 +15,7 @@ import numpy as np
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.continuation.equilibrium import EquilibriumContinuationSettings
 from eqscan.model.aircraft import Aircraft
+from eqscan.multistart.run import MultistartSettings
 from eqscan.scan.driver import ScanSettings
 
 STAGES = ("scan", "continuation", "multistart")
@@ -71,6 +72,7 @@ class StudyConfig:
     scan: ScanSettings = dataclasses.field(default_factory=ScanSettings)
     continuation: EquilibriumContinuationSettings = dataclasses.field(
         default_factory=EquilibriumContinuationSettings)
+    multistart: MultistartSettings = dataclasses.field(default_factory=MultistartSettings)
 
     def __post_init__(self):
         check_settings(self)

@@ -7,6 +7,7 @@ from pathlib import Path
 import h5py
 
 from eqscan.plot.branches import plot_fig2
+from eqscan.plot.multistart import plot_multistart
 from eqscan.plot.scan import plot_fig1
 
 
@@ -19,10 +20,22 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         n_controls = f["scan/case"].shape[0] if "scan" in f else 0
         has_fields = "scan" in f and "sigma_q" in f["scan"]
         has_branches = "continuation/branches" in f and len(f["continuation/branches"]) > 0
+        multistart_parents = multistart_groups(f)
     if has_fields:
         for k in range(n_controls):
             suffix = "" if n_controls == 1 else f"_case{k:03d}"
             written.append(plot_fig1(h5_path, out_dir / f"fig1_scan{suffix}.png", k))
     if has_branches:
         written.append(plot_fig2(h5_path, out_dir / "fig2_continuation.png"))
+    for parent in multistart_parents:
+        suffix = "" if parent == "/" else "_" + parent.rsplit("/", 1)[-1]
+        written.append(plot_multistart(h5_path, out_dir / f"fig3_multistart{suffix}.png",
+                                       parent=parent))
     return written
+
+
+def multistart_groups(f: h5py.File) -> list[str]:
+    """Parents of the ``multistart`` groups: "/" for one case, "/cases/caseNNNN" for several."""
+    if "multistart" in f:
+        return ["/"]
+    return [f"/cases/{k}" for k in sorted(f["cases"])] if "cases" in f else []
