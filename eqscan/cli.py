@@ -1,4 +1,4 @@
-"""Command line: ``eqscan run|scan|continue|plot|info`` (see README.md).
+"""Command line: ``eqscan run|scan|continue|multistart|plot|info|bench`` (see README.md).
 
 Errors in the input (configuration, tables, existing outputs) end the program with exit
 status 2 and one line that names the file, key or value; nothing computed is lost (chunks
@@ -46,7 +46,8 @@ def _cmd_run(args, stages=None) -> int:
     out = Path(args.output) if args.output else _default_out(args.config)
     path = run_study(config, out, stages=stages, sweeps=sweeps, base_tree=tree, origin=origin,
                      overwrite=args.overwrite, resume=args.resume, quiet=args.quiet,
-                     seeds=getattr(args, "seeds", None))
+                     seeds=getattr(args, "seeds", None),
+                     branches_file=getattr(args, "branches", None))
     if not args.quiet:
         print(f"wrote {path}", file=sys.stderr)
     if not getattr(args, "no_figures", False):
@@ -58,6 +59,16 @@ def _cmd_run(args, stages=None) -> int:
         from eqscan.info import summary
         print(summary(path))
     return 0
+
+
+def _cmd_bench(args) -> int:
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "benchmarks" / "__main__.py").is_file():
+        raise FileNotFoundError(f"{root / 'benchmarks'}: the benchmark harness lives in the "
+                                f"source checkout; run eqscan bench from an editable install")
+    sys.path.insert(0, str(root))
+    from benchmarks.__main__ import main as bench_main
+    return bench_main(args.rest)
 
 
 def _cmd_plot(args) -> int:
@@ -103,6 +114,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="take the seeds from this scan file instead of scanning first")
     p.set_defaults(func=lambda a: _cmd_run(
         a, stages=("continuation",) if a.seeds else ("scan", "continuation")))
+    p = _study_parser(sub, "multistart", "the 6-D multistart of the complete model")
+    p.add_argument("--branches", metavar="FILE.h5",
+                   help="cross-check against the continuation branches of this file")
+    p.set_defaults(func=lambda a: _cmd_run(a, stages=("multistart",)))
+    p = sub.add_parser("bench", help="benchmark harness (python -m benchmarks); needs a checkout")
+    p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the harness, e.g. --quick")
+    p.set_defaults(func=_cmd_bench)
     p = sub.add_parser("plot", help="draw every figure from a result file")
     p.add_argument("file")
     p.add_argument("-o", "--output", help="figure folder (default <file>_figures)")

@@ -21,7 +21,7 @@ from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
 from eqscan.io.branches import write_branches
 from eqscan.io.multistart_file import write_multistart
-from eqscan.multistart.crosscheck import crosscheck
+from eqscan.multistart.crosscheck import branches_from_file, crosscheck
 from eqscan.multistart.run import aircraft_system, refiner, run_multistart
 from eqscan.io.scan_file import equilibrium_labels, read_seeds, write_scan
 from eqscan.model.aero import build_aero
@@ -170,11 +170,14 @@ def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkS
 
 
 def _crosscheck(result, branches, index, prefixed, aero, config, u):
+    """Cross-check against branches: EquilibriumBranch objects or {label: columns}."""
     if not branches:
         return None
+    if not isinstance(branches, dict):
+        branches = {b.label: {"T_N": b.T_N, "V_e_mps": b.V_e_mps, "state": b.state}
+                    for b in branches}
     prefix = f"c{index}-"
-    mine = {b.label: {"T_N": b.T_N, "V_e_mps": b.V_e_mps, "state": b.state} for b in branches
-            if not prefixed or b.label.startswith(prefix)}
+    mine = {label: b for label, b in branches.items() if not prefixed or label.startswith(prefix)}
     system = aircraft_system(aero, config.aircraft, u, config.multistart)
     return crosscheck(result["clusters"]["x"], mine, result["thrust_N"],
                       result["reference_speed_mps"], refine=refiner(system, config.multistart))
@@ -190,11 +193,13 @@ def _problem_for(config: StudyConfig, aero_cache: dict):
 def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, ...] | None = None,
               sweeps: list[tuple[str, tuple]] = (), base_tree: dict | None = None,
               origin: str = "configuration", overwrite: bool = False, resume: bool = False,
-              quiet: bool = False, seeds: str | Path | None = None) -> Path:
+              quiet: bool = False, seeds: str | Path | None = None,
+              branches_file: str | Path | None = None) -> Path:
     """Run ``stages`` (default: config.stages) and write ``out_path`` atomically.
 
     The continuation starts from this run's scan, or, without a scan stage, from the
-    equilibria of the scan file ``seeds``.
+    equilibria of the scan file ``seeds``. The multistart is cross-checked against this
+    run's branches, or those of ``branches_file``.
     """
     out_path = Path(out_path)
     if out_path.exists() and not overwrite:
@@ -217,7 +222,10 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
         branches = run_continuation_stage(cases, controls, eq, quiet, aero_cache)
     multistart = None
     if "multistart" in stages:
-        multistart = run_multistart_stage(cases, branches, store, resume, quiet, aero_cache)
+        reference = branches
+        if reference is None and branches_file is not None:
+            reference = branches_from_file(branches_file)
+        multistart = run_multistart_stage(cases, reference, store, resume, quiet, aero_cache)
     tables, _ = _aero_for(config, aero_cache)
     with atomic_h5(out_path, overwrite=overwrite) as f:
         write_provenance(f, provenance(tables.sha256))

@@ -119,3 +119,23 @@ def test_plot_and_info_from_the_file(config, tmp_path, capsys):
     assert cli.main(["info", str(out)]) == 0
     text = capsys.readouterr().out
     assert "zero-gravity equilibria" in text and "table_hash" in text
+
+
+def test_multistart_command_cross_checks_a_branch_file(tmp_path, capsys):
+    """eqscan continue writes branches; eqscan multistart --branches matches against them."""
+    cfg = tmp_path / "ms.toml"
+    cfg.write_text('[multistart.grid]\nv_count = 2\nalpha_count = 3\nbeta_count = 3\n'
+                   'omega_count = 2\ntheta_count = 2\nphi_count = 3\n')
+    branches = tmp_path / "branches.h5"
+    assert cli.main(["continue", str(cfg), "-o", str(branches), "-q", "--no-figures",
+                     *_sets()]) == 0
+    out = tmp_path / "ms.h5"
+    assert cli.main(["multistart", str(cfg), "-o", str(out), "-q", "--branches",
+                     str(branches), "--figures", str(tmp_path / "figs")]) == 0
+    with h5py.File(out, "r") as f:
+        m = f["multistart"]
+        assert m.attrs["n_starts"] == 2 * 3 * 3 * 3 * 2 * 3     # signed rate axis: 2·2 − 1
+        assert "crosscheck" in m
+    assert (tmp_path / "figs" / "fig3_multistart.png").is_file()
+    assert cli.main(["info", str(out)]) == 0
+    assert "## multistart" in capsys.readouterr().out
