@@ -119,6 +119,11 @@ def test_plot_and_info_from_the_file(config, tmp_path, capsys):
     assert cli.main(["info", str(out)]) == 0
     text = capsys.readouterr().out
     assert "zero-gravity equilibria" in text and "table_hash" in text
+    xr = pytest.importorskip("xarray")
+    with xr.open_dataset(out, group="scan", engine="h5netcdf") as ds:
+        assert ds["sigma_q"].dims == ("control", "root", "alpha_deg", "beta_deg")
+        assert ds["sigma_q"].attrs["units"] == "1"
+        assert float(ds["alpha_deg"][0]) == 30.0
 
 
 def test_multistart_command_cross_checks_a_branch_file(tmp_path, capsys):
