@@ -1,8 +1,10 @@
 """Smooth F-16 aerodynamics of NASA TP-1538 in the form of Eq. (9) of the paper.
 
 The coefficient build-up of the shared README (ΔCZq_lef in the q-term of Cz) is written
-once, in :func:`_build_up`, over table values evaluated either at scattered points
-(:func:`coefficients`) or on a tensor-product α–β grid (:func:`coefficients_on_grid`).
+out in :func:`_build_up` over table values at scattered points (:func:`coefficients`). On
+a tensor-product α–β grid (:func:`coefficients_on_grid`) the same build-up, collected by
+table (:func:`_field_weights`), combines the tables before the one product over the grid
+(see "table evaluation: tensor-product grid"); tests/test_aero.py checks that both agree.
 Both return :class:`Coefficients`: the base coefficients C₀ and the rate derivatives, so
 that the total body-axis coefficients at nondimensional rates p̂ = pb/2V_e,
 q̂ = qc̄/2V_e, r̂ = rb/2V_e and speed ratio v = V/V_e are (Eq. 9)
@@ -24,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from eqscan.model.spline import AxisBasis, smooth_clip, weights
+from eqscan.model.spline import AxisBasis, local_weights, smooth_clip, weights
 from eqscan.model.tables import TableSet
 
 #: Reference moment centre of the tables, fraction of c̄.
@@ -149,58 +151,158 @@ def lef_deflection_deg(aero: AeroModel, lef_cmd_deg: jax.Array) -> jax.Array:
 
 # --- table evaluation: scattered points ---------------------------------------------------
 
-def _eval2_points(T, wa, wb):
-    """T (K, na, nb), wa (..., na), wb (..., nb) -> K arrays of shape (...)."""
-    K, na, nb = T.shape
-    tmp = (wa @ jnp.moveaxis(T, 0, 1).reshape(na, K * nb)).reshape(wa.shape[:-1] + (K, nb))
-    return jnp.moveaxis(jnp.sum(tmp * wb[..., None, :], axis=-1), -1, 0)
+def _window(T, starts, sizes, weights_):
+    """Σ over the local window of T (K, n_1, …) at starts with per-axis weights."""
+    blk = jax.lax.dynamic_slice(T, (jnp.int32(0), *starts), (T.shape[0], *sizes))
+    for w in weights_:
+        blk = jnp.tensordot(blk, w, axes=([1], [0]))
+    return blk
 
 
-def _eval3_points(T, wa, wb, wd):
-    K, na, nb, nd = T.shape
-    tmp = (wa @ jnp.moveaxis(T, 0, 1).reshape(na, K * nb * nd)).reshape(
-        wa.shape[:-1] + (K, nb, nd))
-    return jnp.moveaxis(jnp.einsum("...kbd,...b,...d->...k", tmp, wb, wd), -1, 0)
+def _table_values_point(aero: AeroModel, alpha_deg, beta_deg, de_deg):
+    """Every table at one point (scalars), through the local windows of the fits."""
+    (sa1, wa1), (sa2, wa2) = local_weights(aero.alpha1, alpha_deg), local_weights(aero.alpha2, alpha_deg)
+    sb, wb = local_weights(aero.beta1, beta_deg)
+    (sd1, wd1), (sd2, wd2) = local_weights(aero.dh1, de_deg), local_weights(aero.dh2, de_deg)
+    ma1, ma2, mb, md1, md2 = (w.shape[-1] for w in (wa1, wa2, wb, wd1, wd2))
+    vals = {}
+    vals.update(zip(_G3_DH1, _window(aero.t3_dh1, (sa1, sb, sd1), (ma1, mb, md1), (wa1, wb, wd1))))
+    vals.update(zip(_G3_DH2, _window(aero.t3_dh2, (sa1, sb, sd2), (ma1, mb, md2), (wa1, wb, wd2))))
+    vals.update(zip(_G2_A1, _window(aero.t2_a1, (sa1, sb), (ma1, mb), (wa1, wb))))
+    vals.update(zip(_G2_A2, _window(aero.t2_a2, (sa2, sb), (ma2, mb), (wa2, wb))))
+    vals.update(zip(_G1_A1, _window(aero.t1_a1, (sa1,), (ma1,), (wa1,))))
+    vals.update(zip(_G1_A2, _window(aero.t1_a2, (sa2,), (ma2,), (wa2,))))
+    vals["eta_el"] = _window(aero.t_eta[None], (sd1,), (md1,), (wd1,))[0]
+    return vals
 
 
 def _table_values_points(aero: AeroModel, alpha_deg, beta_deg, de_deg):
+    """Every table at scattered points (broadcast shapes): 4 × 4 (× 4) nodes per table and
+    point instead of the whole table, which makes solvers ~3× faster than dense weights."""
     shape = jnp.broadcast_shapes(jnp.shape(alpha_deg), jnp.shape(beta_deg), jnp.shape(de_deg))
-    alpha_deg, beta_deg, de_deg = (jnp.broadcast_to(a, shape) for a in (alpha_deg, beta_deg, de_deg))
-    wa1, wa2 = weights(aero.alpha1, alpha_deg), weights(aero.alpha2, alpha_deg)
-    wb = weights(aero.beta1, beta_deg)
-    wd1, wd2 = weights(aero.dh1, de_deg), weights(aero.dh2, de_deg)
-    vals = {}
-    vals.update(zip(_G3_DH1, _eval3_points(aero.t3_dh1, wa1, wb, wd1)))
-    vals.update(zip(_G3_DH2, _eval3_points(aero.t3_dh2, wa1, wb, wd2)))
-    vals.update(zip(_G2_A1, _eval2_points(aero.t2_a1, wa1, wb)))
-    vals.update(zip(_G2_A2, _eval2_points(aero.t2_a2, wa2, wb)))
-    vals.update(zip(_G1_A1, jnp.moveaxis(wa1 @ aero.t1_a1.T, -1, 0)))
-    vals.update(zip(_G1_A2, jnp.moveaxis(wa2 @ aero.t1_a2.T, -1, 0)))
-    vals["eta_el"] = wd1 @ aero.t_eta
-    return vals
+    flat = [jnp.broadcast_to(jnp.asarray(x, dtype=jnp.float64), shape).reshape(-1)
+            for x in (alpha_deg, beta_deg, de_deg)]
+    vals = jax.vmap(lambda a, b, d: _table_values_point(aero, a, b, d))(*flat)
+    return {k: v.reshape(shape) for k, v in vals.items()}
 
 
 # --- table evaluation: tensor-product grid ------------------------------------------------
+#
+# The build-up is linear in the tables, and its multipliers are scalars (controls, η_el,
+# c.g. arms) or depend on α alone (the flap factor d_lef). A body-axis field is therefore
+#     C(α_i, β_j) = Σ_b [Σ_g m_g(α_i) Σ_a W_g(α_i, a) T_g(a, b)] W_β(j, b),
+# with T_g a scalar-weighted sum of the tables of group g (ALPHA1 × 1, ALPHA1 × d_lef,
+# ALPHA2 × d_lef). The α-side bracket H (Na, 19) is cheap; the one product over the grid is
+# H W_βᵀ with an inner dimension of 19, whatever the number of tables: 38 flop per field
+# and point instead of 2·20 per table and point for W_α T W_βᵀ table by table.
 
-def _eval2_grid(T, Wa, Wb):
-    """T (K, na, nb), Wa (Na, na), Wb (Nb, nb) -> K arrays (Na, Nb): W_a T W_bᵀ."""
-    return jnp.einsum("ia,kab,jb->kij", Wa, T, Wb)
+_S1 = _G3_DH1 + _G3_DH2 + _G2_A1     # ALPHA1 × BETA1 tables, 3-D ones sliced at δe
+_S2 = _G2_A2                          # ALPHA2 × BETA1 tables (LEF increments)
+_GRID_FIELDS = ("cy", "cz", "cl", "cm", "cn")   # what the reduced model needs (no Cx)
 
 
-def _table_values_grid(aero: AeroModel, alpha_deg, beta_deg, de_deg):
-    """alpha_deg (Na,), beta_deg (Nb,), scalar de_deg -> values broadcastable to (Na, Nb)."""
+def _field_weights(d_a, d_r, eta, arm, yaw_arm):
+    """Per body-axis field, the weights of the tables in the three groups of the build-up.
+
+    Returns {field: (ALPHA1 × 1, ALPHA1 × d_lef, ALPHA2 × d_lef)}, each a {table: weight}
+    dict: the coefficients of :func:`_build_up` collected by table (β terms excluded).
+    """
+    def lateral(c):
+        return ({c: 1.0, f"d{c}_a20": d_a, f"d{c}_r30": d_r},
+                {f"{c}_de0": -1.0, f"d{c}_a20": -d_a},
+                {f"{c}_lef": 1.0, f"{c}_a20_lef": d_a})
+
+    def plus(row, scale, other):
+        return tuple({**r, **{k: r.get(k, 0.0) + scale * w for k, w in o.items()}}
+                     for r, o in zip(row, other))
+
+    w = {"cx": ({"cx": 1.0}, {"cx_de0": -1.0}, {"cx_lef": 1.0}),
+         "cz": ({"cz": 1.0}, {"cz_de0": -1.0}, {"cz_lef": 1.0}),
+         "cy": ({"cy": 1.0, "dcy_a20": d_a, "dcy_r30": d_r}, {"cy": -1.0, "dcy_a20": -d_a},
+                {"cy_lef": 1.0, "cy_a20_lef": d_a}),
+         "cl": lateral("cl")}
+    w["cn"] = plus(lateral("cn"), -yaw_arm, w["cy"])                 # Cn0 − Cy0 (0.35 − x_cg) c̄/b
+    w["cm"] = plus(({"cm": eta}, {"cm_de0": -1.0}, {"cm_lef": 1.0}), arm, w["cz"])  # + Cz0 arm
+    return w
+
+
+def _weight_matrix(rows, names, dtype):
+    """Stack {table: weight} rows into an (F, len(names)) matrix (weights may be traced)."""
+    return jnp.stack([jnp.stack([jnp.asarray(r.get(n, 0.0), dtype) for n in names])
+                      for r in rows])
+
+
+class GridTables(NamedTuple):
+    """The α- and β-axis part of :func:`coefficients_on_grid` (O(Na + Nb) work).
+
+    H stacks the α-side brackets (before the β product) of Cy0, Cz0, Cl0, Cm0, Cn0 and
+    H_cx that of Cx0, each (F, Na, nb); Wb (Nb, nb) are the β weights, beta_deg (1, Nb);
+    beta_terms (2, Na, 1) the α-only factors of β in Cl0, Cn0; dcm (Na, 1) the α-only
+    term of Cm0; rates the rate derivatives of :class:`Coefficients` (Na, 1).
+    """
+
+    H: jax.Array
+    H_cx: jax.Array
+    Wb: jax.Array
+    beta_deg: jax.Array
+    beta_terms: jax.Array
+    dcm: jax.Array
+    rates: dict
+
+
+def _alpha_brackets(aero: AeroModel, fields, Wa1, Wa2, S1, d_lef, field_w):
+    """H (F, Na, nb) = Σ_g m_g(α) W_g T_g of the fields, T_g weighted sums of the tables.
+
+    The three groups are stacked along the contracted axis: one (Na, 54) × (54, F·nb)
+    product.
+    """
+    dt = S1.dtype
+    T = [jnp.einsum("fk,kab->afb", _weight_matrix([field_w[f][g] for f in fields], names, dt), S)
+         for g, (names, S) in enumerate(((_S1, S1), (_S1, S1), (_S2, aero.t2_a2)))]
+    W = jnp.concatenate([Wa1, d_lef * Wa1, d_lef * Wa2], axis=1)
+    T = jnp.concatenate(T, axis=0)
+    H = W @ T.reshape(T.shape[0], -1)
+    return jnp.moveaxis(H.reshape(W.shape[0], len(fields), T.shape[-1]), 1, 0)
+
+
+def grid_tables(aero: AeroModel, alpha_deg, beta_deg, da_deg, de_deg, dr_deg, lef_cmd_deg,
+                x_cg, cbar_over_b) -> GridTables:
+    """Axis stage of the grid path: alpha_deg (Na,), beta_deg (Nb,), scalar controls,
+    lef_cmd_deg scalar or (Na,)."""
     Wa1, Wa2 = weights(aero.alpha1, alpha_deg), weights(aero.alpha2, alpha_deg)
-    Wb = weights(aero.beta1, beta_deg)
     wd1, wd2 = weights(aero.dh1, de_deg), weights(aero.dh2, de_deg)
-    vals = {}
-    vals.update(zip(_G3_DH1, _eval2_grid(aero.t3_dh1 @ wd1, Wa1, Wb)))
-    vals.update(zip(_G3_DH2, _eval2_grid(aero.t3_dh2 @ wd2, Wa1, Wb)))
-    vals.update(zip(_G2_A1, _eval2_grid(aero.t2_a1, Wa1, Wb)))
-    vals.update(zip(_G2_A2, _eval2_grid(aero.t2_a2, Wa2, Wb)))
-    vals.update(zip(_G1_A1, (Wa1 @ aero.t1_a1.T).T[:, :, None]))
-    vals.update(zip(_G1_A2, (Wa2 @ aero.t1_a2.T).T[:, :, None]))
-    vals["eta_el"] = wd1 @ aero.t_eta
-    return vals
+    S1 = jnp.concatenate([aero.t3_dh1 @ wd1, aero.t3_dh2 @ wd2, aero.t2_a1])
+    lef = jnp.broadcast_to(lef_cmd_deg, alpha_deg.shape)[:, None]
+    d_lef, d_a, d_r = _controls(aero, lef, da_deg, dr_deg)
+    arm = X_CG_REF - x_cg
+    yaw_arm = arm * cbar_over_b
+    field_w = _field_weights(d_a, d_r, wd1 @ aero.t_eta, arm, yaw_arm)
+    v = dict(zip(_G1_A1, (Wa1 @ aero.t1_a1.T).T[:, :, None]))
+    v.update(zip(_G1_A2, (Wa2 @ aero.t1_a2.T).T[:, :, None]))
+    rate = {k: v[k] + v[f"d{k}_lef"] * d_lef for k in ("cxq", "czq", "cmq", "cyp", "cyr",
+                                                       "clp", "clr", "cnp", "cnr")}
+    rates = dict(Cxq=rate["cxq"], Czq=rate["czq"], Cmq=rate["cmq"] + rate["czq"] * arm,
+                 Cyp=rate["cyp"], Cyr=rate["cyr"], Clp=rate["clp"], Clr=rate["clr"],
+                 Cnp=rate["cnp"] - rate["cyp"] * yaw_arm, Cnr=rate["cnr"] - rate["cyr"] * yaw_arm)
+    H = _alpha_brackets(aero, _GRID_FIELDS + ("cx",), Wa1, Wa2, S1, d_lef, field_w)
+    return GridTables(
+        H=H[:-1], H_cx=H[-1:],
+        Wb=weights(aero.beta1, beta_deg), beta_deg=beta_deg[None, :],
+        beta_terms=jnp.stack([v["dclb"], v["dcnb"]]), dcm=v["dcm"], rates=rates)
+
+
+def _beta_product(H, Wb):
+    F, Na, nb = H.shape
+    return (H.reshape(F * Na, nb) @ Wb.T).reshape(F, Na, Wb.shape[0])
+
+
+def grid_coefficients(gt: GridTables) -> Coefficients:
+    """Grid stage: the one product over the grid, H W_βᵀ, and the β and α-only terms."""
+    cy, cz, cl, cm, cn = _beta_product(gt.H, gt.Wb)
+    (cx,) = _beta_product(gt.H_cx, gt.Wb)             # dead code, and dropped, if unused
+    return Coefficients(
+        Cx0=cx, Cy0=cy, Cz0=cz, Cl0=cl + gt.beta_terms[0] * gt.beta_deg, Cm0=cm + gt.dcm,
+        Cn0=cn + gt.beta_terms[1] * gt.beta_deg, **gt.rates)
 
 
 # --- the build-up (README of the tables), written once ------------------------------------
@@ -261,11 +363,8 @@ def coefficients_on_grid(aero: AeroModel, alpha_rad, beta_rad, da_deg, de_deg, d
     Controls are scalars; lef_cmd_deg is scalar or (Na,) (a schedule in α). Fields come
     out broadcastable to (Na, Nb): α-only ones (the rate derivatives) as (Na, 1).
     """
-    alpha_deg, beta_deg = jnp.rad2deg(alpha_rad), jnp.rad2deg(beta_rad)
-    vals = _table_values_grid(aero, alpha_deg, beta_deg, de_deg)
-    lef = jnp.broadcast_to(lef_cmd_deg, alpha_deg.shape)[:, None]
-    return _build_up(vals, beta_deg[None, :], *_controls(aero, lef, da_deg, dr_deg),
-                     x_cg, cbar_over_b)
+    return grid_coefficients(grid_tables(aero, jnp.rad2deg(alpha_rad), jnp.rad2deg(beta_rad),
+                                         da_deg, de_deg, dr_deg, lef_cmd_deg, x_cg, cbar_over_b))
 
 
 def range_flags(aero: AeroModel, alpha_rad, beta_rad, lef_cmd_deg=LEF_MAX_DEG,

@@ -101,7 +101,8 @@ def weights(axis: AxisBasis, x: jax.Array) -> jax.Array:
     knots, n = axis.knots, axis.size
     x = jnp.asarray(x, dtype=knots.dtype)
     xc = jnp.clip(x, knots[0], knots[-1])
-    k = jnp.clip(jnp.searchsorted(knots, xc, side="right") - 1, 0, n - 2)
+    # compare_all: n ≤ 20 knots, so one vectorised comparison beats a binary-search loop
+    k = jnp.clip(jnp.searchsorted(knots, xc, side="right", method="compare_all") - 1, 0, n - 2)
     h = knots[k + 1] - knots[k]
     t = (xc - knots[k]) / h
     e0 = jax.nn.one_hot(k, n, dtype=x.dtype)
@@ -117,6 +118,23 @@ def weights(axis: AxisBasis, x: jax.Array) -> jax.Array:
     lo = _hold_ramp(knots[0] - x, knots[1] - knots[0])
     hi = _hold_ramp(x - knots[-1], knots[-1] - knots[-2])
     return w + hi[..., None] * D[-1] - lo[..., None] * D[0]
+
+
+def local_weights(axis: AxisBasis, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(s, w) with w = weights(axis, x)[s : s + m], m = min(4, n): every nonzero weight.
+
+    A Hermite piece on [x_k, x_k+1] uses nodes k−1…k+2 (the slopes are three-point), the
+    holds beyond the ends use the end slopes (nodes 0…2, n−3…n−1), the linear fit nodes
+    k, k+1; so the window s = clip(k − 1, 0, n − m) holds them all and a table at a point
+    is a contraction over m nodes per axis instead of n.
+    """
+    n = axis.size
+    m = min(4, n)
+    xc = jnp.clip(jnp.asarray(x, dtype=axis.knots.dtype), axis.knots[0], axis.knots[-1])
+    k = jnp.clip(jnp.searchsorted(axis.knots, xc, side="right") - 1, 0, n - 2)
+    start = jnp.clip(k - 1, 0, n - m).astype(jnp.int32)
+    w = weights(axis, x)
+    return start, jnp.take_along_axis(w, start[..., None] + jnp.arange(m), axis=-1)
 
 
 def smooth_clip(x: jax.Array, lo: float, hi: float, blend: float) -> jax.Array:

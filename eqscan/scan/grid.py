@@ -1,9 +1,9 @@
 """Chunked evaluation of the reduced-model fields over dense α–β grids, with flags.
 
 The grid is a tensor product of α (rows) and β (columns) in degrees. It is processed in
-blocks of ``chunk_rows`` α-rows (each block one compiled call, the last block padded so
-nothing recompiles), vmapped over the control vectors, so memory is bounded by the block
-whatever the grid size. Each block returns the fields of its rows and its crossing cells
+blocks of ``chunk_rows`` α-rows (each block three compiled calls, see :func:`make_block_fn`;
+the last block padded so nothing recompiles), vmapped over the control vectors, so memory
+is bounded by the block whatever the grid size. Each block returns the fields of its rows and its crossing cells
 (the block carries one extra row so that cells across block borders are seen once).
 
 Flags (uint8 bit mask per grid point and root) say why a field value is not usable:
@@ -22,7 +22,7 @@ from eqscan._settings import check_settings, setting
 from eqscan.model.aero import AeroModel, range_flags
 from eqscan.model.aircraft import NondimParams
 from eqscan.model.eom import Controls, lef_equilibrium_deg
-from eqscan.scan.reduced import reduced_on_grid
+from eqscan.scan.reduced import grid_axes, grid_reduced
 
 FLAG_NO_ROOT = 1        # Δ < 0: no real root p of Eq. (18)
 FLAG_SINGULAR = 2       # |D|, |E| or |L1| vanishing (Eqs. 13-17, 18 ill-conditioned)
@@ -45,7 +45,9 @@ class GridSettings:
     beta_min_deg: float = setting(-30.0, lo=-89.0, hi=89.0, unit="deg")
     beta_max_deg: float = setting(30.0, lo=-89.0, hi=89.0, unit="deg")
     step_deg: float = setting(0.1, lo=1e-4, hi=10.0, unit="deg")
-    chunk_rows: int = setting(64, lo=1, hi=100000, doc="α-rows per compiled block")
+    # 128 rows x 601 columns: large enough to amortise the three dispatches and the axis
+    # stage of a block (≈ 0.5 ms), small enough for its intermediates to stay in cache
+    chunk_rows: int = setting(128, lo=1, hi=100000, doc="α-rows per compiled block")
 
     def __post_init__(self):
         check_settings(self, "scan.grid.")
@@ -65,16 +67,23 @@ class GridSettings:
         return axis(self.alpha_min_deg, self.alpha_max_deg), axis(self.beta_min_deg, self.beta_max_deg)
 
 
-def _flags(aero, P, f, alpha, beta):
+def _axis_flags(aero, P, alpha, beta):
+    """The flags that depend on α (Na, 1) or β (1, Nb) alone (int32)."""
+    lef = lef_equilibrium_deg(P, alpha)[1]
+    out_a = (range_flags(aero, alpha, 0.0, lef) & 3) != 0      # β = 0 is inside BETA1
+    out_b = (range_flags(aero, 0.0, beta) & 3) != 0            # α = 0 is inside ALPHA1
+    fa = (jnp.where(jnp.abs(jnp.cos(alpha)) < 1e-3, FLAG_COS_ALPHA, 0)
+          | jnp.where(out_a, FLAG_OUT_OF_TABLE, 0))
+    return fa[:, None], jnp.where(out_b, FLAG_OUT_OF_TABLE, 0)[None, :]
+
+
+def _flags(P, f, fa, fb):
     """uint8 flags (2, Na, Nb) for the two roots."""
     tiny = 1e-10
     sing = ((jnp.abs(f.D) < tiny * 2 * P.mu) | (jnp.abs(f.E) < tiny * 2 * P.mu / P.A)
             | (jnp.abs(f.L1) < 1e-300))
-    base = jnp.where(f.delta < 0, FLAG_NO_ROOT, 0) | jnp.where(sing, FLAG_SINGULAR, 0)
-    base |= jnp.where(jnp.abs(jnp.cos(alpha))[:, None] < 1e-3, FLAG_COS_ALPHA, 0)
-    lef = lef_equilibrium_deg(P, alpha)[1][:, None]
-    out = range_flags(aero, alpha[:, None], beta[None, :], lef) & 3
-    base |= jnp.where(out != 0, FLAG_OUT_OF_TABLE, 0)
+    base = (jnp.where(f.delta < 0, FLAG_NO_ROOT, 0) | jnp.where(sing, FLAG_SINGULAR, 0)
+            | fa | fb)
     finite = jnp.isfinite(f.sigma_q) & jnp.isfinite(f.sigma_r) & jnp.isfinite(f.p)
     flags = base[None] | jnp.where(finite, 0, FLAG_NONFINITE)
     return flags.astype(jnp.uint8)
@@ -97,29 +106,58 @@ def _sign_change(s, ok):
     return (lo <= 0) & (hi >= 0) & (n_ok >= 2)
 
 
+def block_axes(aero: AeroModel, P: NondimParams, alpha_rad, beta_rad, u: Controls):
+    """Axis stage of :func:`block_fields`: the work on α (n,) and β (Nb,) alone."""
+    return grid_axes(aero, P, alpha_rad, beta_rad, u), _axis_flags(aero, P, alpha_rad, beta_rad)
+
+
+def block_raw(P: NondimParams, axes):
+    """Grid stage of :func:`block_fields`, part 1: the fields and their flags, unmasked."""
+    red_axes, (fa, fb) = axes
+    f = grid_reduced(red_axes, P)
+    flags = _flags(P, f, fa, fb)
+    return dict(sigma_q=f.sigma_q, sigma_r=f.sigma_r, p_hat=f.p, q_hat=f.q, r_hat=f.r,
+                delta=jnp.broadcast_to(f.delta, flags.shape[1:]), flags=flags)
+
+
+def block_masked(raw):
+    """Grid stage, part 2: NaN where a flag makes a value unusable, and the crossing cells."""
+    usable = (raw["flags"] & UNUSABLE) == 0
+    out = {k: jnp.where(usable, raw[k], jnp.nan)
+           for k in ("sigma_q", "sigma_r", "p_hat", "q_hat", "r_hat")}
+    out.update(delta=raw["delta"], flags=raw["flags"],
+               cells=jax.vmap(crossing_cells)(out["sigma_q"], out["sigma_r"], usable))
+    return out
+
+
 def block_fields(aero: AeroModel, P: NondimParams, alpha_rad, beta_rad, u: Controls):
     """Fields of one block: sigma_q, sigma_r, p (2, n, Nb), delta (n, Nb), flags (2, n, Nb),
     and crossing cells (2, n-1, Nb-1): both σ change sign over the cell's usable corners."""
-    f = reduced_on_grid(aero, P, alpha_rad, beta_rad, u)
-    flags = _flags(aero, P, f, alpha_rad, beta_rad)
-    usable = (flags & UNUSABLE) == 0
-    nan = jnp.nan
-    sq = jnp.where(usable, f.sigma_q, nan)
-    sr = jnp.where(usable, f.sigma_r, nan)
-    p = jnp.where(usable, f.p, nan)
-    cells = jax.vmap(crossing_cells)(sq, sr, usable)
-    return dict(sigma_q=sq, sigma_r=sr, p_hat=p, q_hat=jnp.where(usable, f.q, nan),
-                r_hat=jnp.where(usable, f.r, nan), delta=f.delta, flags=flags, cells=cells)
+    return block_masked(block_raw(P, block_axes(aero, P, alpha_rad, beta_rad, u)))
 
 
 def make_block_fn(aero: AeroModel):
-    """Jitted block evaluator ``fn(alpha_rad, beta_rad, U, P)`` vmapped over control vectors
-    U (K, 3): fields gain axis 0 = K. One compiled function per table fit."""
+    """Block evaluator ``fn(alpha_rad, beta_rad, U, P)`` vmapped over control vectors
+    U (K, 3): fields gain axis 0 = K. One set of compiled functions per table fit.
+
+    The three stages (:func:`block_axes`, :func:`block_raw`, :func:`block_masked`) are
+    compiled separately on purpose. In one XLA program the α- and β-only work
+    (trigonometry, flap schedule, table brackets) is fused into the loops over the grid
+    and redone at every point, and the flags are recomputed inside each masked output:
+    split, each is done once (≈ 4× faster on CPU; see docs/performance.md).
+    """
     key = id(aero)
     if key not in _BLOCK_FNS:
-        def one(alpha_rad, beta_rad, u3, P):
-            return block_fields(aero, P, alpha_rad, beta_rad, Controls(u3[0], u3[1], u3[2]))
-        _BLOCK_FNS[key] = (aero, jax.jit(jax.vmap(one, in_axes=(None, None, 0, None))))
+        def axes(alpha_rad, beta_rad, u3, P):
+            return block_axes(aero, P, alpha_rad, beta_rad, Controls(u3[0], u3[1], u3[2]))
+        axes_fn = jax.jit(jax.vmap(axes, in_axes=(None, None, 0, None)))
+        raw_fn = jax.jit(jax.vmap(block_raw, in_axes=(None, 0)))
+        masked_fn = jax.jit(jax.vmap(block_masked), donate_argnums=0)   # in place
+
+        def fn(alpha_rad, beta_rad, U, P):
+            return masked_fn(raw_fn(P, axes_fn(alpha_rad, beta_rad, U, P)))
+        fn.stages = (axes_fn, raw_fn, masked_fn)      # for cost analysis (benchmarks)
+        _BLOCK_FNS[key] = (aero, fn)
     return _BLOCK_FNS[key][1]
 
 

@@ -13,6 +13,8 @@ with, writing D = 2μ cosα cosβ + Czq and E = (2μ/A) cosα cosβ − Cyr,
     Qp = ((2μ/A) cos²α sinβ − Cyp sinα tanβ)/D + C Rp.                          (13–14)
 
 (The print's Eq. (16) has −C_yp in the denominator: the derivation gives −C_yr = E.)
+The C terms cancel the sinα tanβ ones exactly, Q0 = −Cz0/D and Qp = (2μ/A) sinβ/D,
+which is how they are evaluated (no cancellation, no tanβ).
 Eq. (4) with ṗ = ṙ = 0 is then the quadratic L1 p̂² + L2 p̂ + L3 = 0, K = I_y/A³ − I_z,
 
     L1 = K Qp Rp + Ixz Qp,
@@ -32,7 +34,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from eqscan.model.aero import AeroModel, Coefficients, coefficients, coefficients_on_grid
+from eqscan.model.aero import (AeroModel, Coefficients, GridTables, coefficients,
+                               grid_coefficients, grid_tables)
 from eqscan.model.aircraft import NondimParams
 from eqscan.model.eom import Controls, lef_equilibrium_deg
 
@@ -58,26 +61,38 @@ class ReducedFields(NamedTuple):
 
 
 def linear_rate_relations(c: Coefficients, alpha, beta, P: NondimParams):
-    """(Q0, Qp, R0, Rp, D, E) of Eqs. (13)–(17)."""
-    ca, sa, cb, sb = jnp.cos(alpha), jnp.sin(alpha), jnp.cos(beta), jnp.sin(beta)
-    tb = jnp.tan(beta)
+    """(Q0, Qp, R0, Rp, D, E) of Eqs. (13)–(17).
+
+    The C R0 and C Rp terms of Eqs. (13), (14) cancel the sinα tanβ parts exactly:
+    Q0 = −Cz0/D and Qp = (2μ/A) sinβ/D, which is what is evaluated (no cancellation).
+    """
+    return _rate_relations(c, _trig(alpha, beta), P)
+
+
+def _trig(alpha, beta):
+    return jnp.cos(alpha), jnp.sin(alpha), jnp.cos(beta), jnp.sin(beta)
+
+
+def _rate_relations(c: Coefficients, trig, P: NondimParams):
+    ca, sa, cb, sb = trig
     two_mu, two_mu_A = 2 * P.mu, 2 * P.mu / P.A
     D = two_mu * ca * cb + c.Czq
     E = two_mu_A * ca * cb - c.Cyr
-    R0 = c.Cy0 / E
-    Rp = (two_mu_A * sa * cb + c.Cyp) / E
-    C = sa * tb * E / D
-    Q0 = C * R0 - (c.Cz0 + c.Cy0 * sa * tb) / D
-    Qp = (two_mu_A * ca**2 * sb - c.Cyp * sa * tb) / D + C * Rp
+    inv_D, inv_E = 1.0 / D, 1.0 / E
+    R0 = c.Cy0 * inv_E
+    Rp = (two_mu_A * sa * cb + c.Cyp) * inv_E
+    Q0 = -c.Cz0 * inv_D
+    Qp = (two_mu_A * sb) * inv_D
     return Q0, Qp, R0, Rp, D, E
 
 
 def quadratic_coefficients(c: Coefficients, P: NondimParams, Q0, Qp, R0, Rp):
     """(L1, L2, L3) of Eqs. (19)–(21)."""
     K = P.Iy / P.A**3 - P.Iz
-    L1 = K * Qp * Rp + P.Ixz * Qp
-    L2 = K * (Q0 * Rp + Qp * R0) + P.Ixz * Q0 + (c.Clp + c.Clr * Rp) / P.A
-    L3 = K * Q0 * R0 + (c.Cl0 + c.Clr * R0) / P.A
+    inv_A = 1.0 / P.A
+    L1 = Qp * (K * Rp + P.Ixz)
+    L2 = K * (Q0 * Rp + Qp * R0) + P.Ixz * Q0 + (c.Clp + c.Clr * Rp) * inv_A
+    L3 = K * Q0 * R0 + (c.Cl0 + c.Clr * R0) * inv_A
     return L1, L2, L3
 
 
@@ -85,8 +100,8 @@ def quadratic_roots(L1, L2, L3):
     """(p₁, p₂) = (−L2 ± √Δ)/(2 L1) without cancellation; Δ clipped at 0."""
     sqrt_delta = jnp.sqrt(jnp.maximum(L2 * L2 - 4 * L1 * L3, 0.0))
     s = jnp.where(L2 >= 0, 1.0, -1.0)
-    big = -(L2 + s * sqrt_delta) / 2           # never a difference of close numbers
-    big = jnp.where(big == 0, jnp.finfo(float).tiny, big)
+    big = -0.5 * (L2 + s * sqrt_delta)         # never a difference of close numbers
+    big = jnp.where(big == 0, jnp.finfo(big.dtype).tiny, big)
     root_a, root_b = big / L1, L3 / big        # root_a pairs with −s√Δ, root_b with +s√Δ
     p1 = jnp.where(s > 0, root_b, root_a)
     p2 = jnp.where(s > 0, root_a, root_b)
@@ -96,16 +111,23 @@ def quadratic_roots(L1, L2, L3):
 def residuals(c: Coefficients, P: NondimParams, p, q, r):
     """σ_q = Eq. (5), σ_r = Eq. (6) with ṗ = 0 (h = 0, v = 1)."""
     A = P.A
+    inv_Iy, inv_Iz = 1.0 / P.Iy, 1.0 / P.Iz
     Cm = c.Cm0 + c.Cmq * q
     Cn = c.Cn0 + c.Cnp * p + c.Cnr * r
-    sigma_q = (A * (P.Iz - P.Ix) * p * r + A * P.Ixz * (r**2 - p**2) + Cm) / P.Iy
-    sigma_r = ((P.Ix - P.Iy / A**3) * p * q - P.Ixz * q * r + Cn / A) / P.Iz
+    sigma_q = ((A * (P.Iz - P.Ix) * inv_Iy) * (p * r) + (A * P.Ixz * inv_Iy) * (r * r - p * p)
+               + Cm * inv_Iy)
+    sigma_r = (((P.Ix - P.Iy / A**3) * inv_Iz) * (p * q) - (P.Ixz * inv_Iz) * (q * r)
+               + Cn * (inv_Iz / A))
     return sigma_q, sigma_r
 
 
 def reduced_fields(c: Coefficients, alpha, beta, P: NondimParams) -> ReducedFields:
     """All of Eqs. (12)–(22) from the Eq. (9) coefficients (any broadcastable shapes)."""
-    Q0, Qp, R0, Rp, D, E = linear_rate_relations(c, alpha, beta, P)
+    return _fields(c, _trig(alpha, beta), P)
+
+
+def _fields(c: Coefficients, trig, P: NondimParams) -> ReducedFields:
+    Q0, Qp, R0, Rp, D, E = _rate_relations(c, trig, P)
     L1, L2, L3 = quadratic_coefficients(c, P, Q0, Qp, R0, Rp)
     p = jnp.stack(quadratic_roots(L1, L2, L3))
     q, r = Q0 + Qp * p, R0 + Rp * p
@@ -121,12 +143,35 @@ def reduced_at_points(aero: AeroModel, P: NondimParams, alpha, beta, u: Controls
     return reduced_fields(c, alpha, beta, P)
 
 
-def reduced_on_grid(aero: AeroModel, P: NondimParams, alpha, beta, u: Controls) -> ReducedFields:
-    """Reduced fields on the tensor grid alpha (Na,) × beta (Nb,) (rad): shapes (…, Na, Nb)."""
+class GridAxes(NamedTuple):
+    """Axis stage of :func:`reduced_on_grid`: table brackets and trigonometry of α (Na, 1)
+    and β (1, Nb), everything that does not need the (Na, Nb) grid."""
+
+    tables: GridTables
+    trig: tuple          # cos α, sin α (Na, 1); cos β, sin β (1, Nb)
+
+
+def grid_axes(aero: AeroModel, P: NondimParams, alpha, beta, u: Controls) -> GridAxes:
+    """alpha (Na,), beta (Nb,) (rad); flap at its equilibrium."""
     lef = lef_equilibrium_deg(P, alpha)[1]
-    c = coefficients_on_grid(aero, alpha, beta, u.da_deg, u.de_deg, u.dr_deg, lef, P.x_cg,
-                             1.0 / P.A)
-    fields = reduced_fields(c, alpha[:, None], beta[None, :], P)
+    gt = grid_tables(aero, jnp.rad2deg(alpha), jnp.rad2deg(beta), u.da_deg, u.de_deg, u.dr_deg,
+                     lef, P.x_cg, 1.0 / P.A)
+    return GridAxes(gt, _trig(alpha[:, None], beta[None, :]))
+
+
+def grid_reduced(ax: GridAxes, P: NondimParams) -> ReducedFields:
+    """Grid stage: Eqs. (12)–(22) on the grid, fields broadcastable to (…, Na, Nb)."""
+    return _fields(grid_coefficients(ax.tables), ax.trig, P)
+
+
+def reduced_on_grid(aero: AeroModel, P: NondimParams, alpha, beta, u: Controls) -> ReducedFields:
+    """Reduced fields on the tensor grid alpha (Na,) × beta (Nb,) (rad): shapes (…, Na, Nb).
+
+    Under jit, compile :func:`grid_axes` and :func:`grid_reduced` separately (as
+    :func:`eqscan.scan.grid.make_block_fn` does): inside one XLA program the α-only and
+    β-only work is fused into every loop over the grid and redone at each point.
+    """
+    fields = grid_reduced(grid_axes(aero, P, alpha, beta, u), P)
     shape = (alpha.shape[0], beta.shape[0])
     return ReducedFields(*[jnp.broadcast_to(f, f.shape[:-2] + shape) if f.ndim >= 2
                            else jnp.broadcast_to(f, shape) for f in fields])

@@ -1,0 +1,83 @@
+"""The benchmark harness runs end to end in --quick mode and writes a complete, sane JSON
+(and a plot): keys present, throughputs and times positive and finite, baselines agree.
+Nothing here is timing-based: the targets are reported by the harness, never asserted."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # benchmarks/ is not installed
+from benchmarks.__main__ import main  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def quick_results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    path, png = out / "results.json", out / "perf.png"
+    assert main(["--quick", "-o", str(path), "--plot", str(png)]) == 0
+    assert png.stat().st_size > 0
+    return json.loads(path.read_text())
+
+
+def _positive(x):
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
+
+
+def test_metadata_names_machine_versions_and_device(quick_results):
+    meta = quick_results["meta"]
+    assert meta["quick"] is True
+    assert meta["machine"]["cpu_cores"] >= 1 and meta["machine"]["cpu_model"]
+    for k in ("jax", "jaxlib", "numpy", "scipy", "eqscan", "python"):
+        assert meta["versions"][k]
+    assert meta["device"]["devices"] and meta["device"]["x64"] is True
+    assert _positive(meta["calibration"]["matmul_f64_flops"])
+    assert _positive(meta["calibration"]["triad_bytes_per_s"])
+
+
+def test_scan_section_has_rates_repeats_compile_and_cost(quick_results):
+    scan = quick_results["scan"]
+    assert len(scan["sizes"]) >= 2
+    for row in scan["sizes"]:
+        for k in ("per_s_best", "per_s_median", "min_s", "median_s", "first_call_s"):
+            assert _positive(row[k]), k
+        assert row["min_s"] <= row["median_s"] and row["repeats"] >= 1
+        assert row["compile_s"] >= 0
+        assert _positive(row["speedup_vs_numpy"]) and _positive(row["speedup_vs_scipy_per_point"])
+    assert all(_positive(r["per_s_best"]) for r in scan["numpy_vectorised"])
+    assert scan["scipy_per_point"]["extrapolated"] is True
+    assert _positive(scan["scipy_per_point"]["per_point_s"])
+    total = scan["cost_analysis"]["total"]
+    assert _positive(total["flops_per_point"]) and _positive(total["bytes_per_point"])
+
+
+def test_numpy_port_reproduces_eqscan_fields(quick_results):
+    agree = quick_results["scan"]["numpy_agreement"]
+    assert agree["max_rel_diff"] < 1e-10
+    assert agree["flags_equal"] and agree["cells_equal"]
+
+
+def test_float32_run_is_float32_and_close(quick_results):
+    f = quick_results["scan"]["float32_vs_float64"]
+    assert f["float32"]["dtype"] == "float32" and f["float64"]["dtype"] == "float64"
+    assert f["accuracy"]["sigma_q"]["median_rel_err"] < 1e-3
+    assert _positive(f["speedup_float32"])
+
+
+def test_solve_sections_and_targets(quick_results):
+    ms = quick_results["multistart"]
+    ran = [r for r in ms["sizes"] if not r.get("skipped")]
+    assert ran and all(_positive(r["solves_per_s"]) for r in ran)
+    assert all(0.0 <= r["converged_fraction"] <= 1.0 for r in ran)
+    assert _positive(ms["compile_s"]) and _positive(ms["scipy_least_squares"]["per_start_s"])
+    assert _positive(ms["speedup_per_start_vs_scipy"])
+    cont = quick_results["continuation"]
+    assert cont["n_points"] > 2 and _positive(cont["points_per_s"])
+    assert _positive(cont["scipy_root"]["per_point_s"])
+    mem = quick_results["memory"]
+    assert _positive(mem["max_rss_mb"])
+    names = [t["name"] for t in quick_results["targets"]]
+    assert len(names) == 4 and all(t["quick_mode"] for t in quick_results["targets"])
+    assert "at_n_points" in quick_results["limits"]
