@@ -73,6 +73,7 @@ def _arrays(path):
     return out
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_to_the_same_result(config, tmp_path, capsys, monkeypatch):
     ref = tmp_path / "ref.h5"
     assert cli.main(["scan", str(config), "-o", str(ref), "-q", "--no-figures", *_sets()]) == 0
@@ -126,6 +127,7 @@ def test_plot_and_info_from_the_file(config, tmp_path, capsys):
         assert float(ds["alpha_deg"][0]) == 30.0
 
 
+@pytest.mark.slow
 def test_multistart_command_cross_checks_a_branch_file(tmp_path, capsys):
     """eqscan continue writes branches; eqscan multistart --branches matches against them."""
     cfg = tmp_path / "ms.toml"
