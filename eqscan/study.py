@@ -152,6 +152,7 @@ def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkS
     checkpointed per chunk of starts; cross-checked against this run's branches of the same
     case. Returns [(case index, result, cross-check or None)]."""
     out = []
+    several = sum(len(c.config.controls.vectors()) for c in cases) > 1   # labels carry "c<i>-"
     for n, case in enumerate(cases):
         config = case.config
         _, aero = _aero_for(config, aero_cache)
@@ -159,18 +160,19 @@ def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkS
             index = n * len(config.controls.vectors()) + k
             s = config.multistart
             n_chunks = -(-s.n_starts // s.chunk_size)
-            prog = Progress(n_chunks, "multistart" if index == 0 and len(cases) == 1 else
-                            f"multistart case {index}", quiet=quiet, unit="chunks")
+            prog = Progress(n_chunks, f"multistart case {index}" if several else "multistart",
+                            quiet=quiet, unit="chunks")
             result = run_multistart(aero, config.aircraft, u, s, progress=prog,
                                     chunk_store=store, resume=resume, stage=f"multistart{index:04d}")
             prog.close()
-            out.append((index, result, _crosscheck(result, branches, index, len(cases) > 1 or k,
+            out.append((index, result, _crosscheck(result, branches, index, several,
                                                    aero, config, u)))
     return out
 
 
 def _crosscheck(result, branches, index, prefixed, aero, config, u):
-    """Cross-check against branches: EquilibriumBranch objects or {label: columns}."""
+    """Cross-check against the branches of case ``index`` (labels ``c<index>-…`` when
+    ``prefixed``): EquilibriumBranch objects or {label: columns}."""
     if not branches:
         return None
     if not isinstance(branches, dict):
