@@ -25,6 +25,8 @@ import math
 import numpy as np
 from scipy.interpolate import CubicSpline, RectBivariateSpline
 
+from eqscan.model.aero import derived_tables  # the node increments: plain NumPy, shared
+
 X_CG_REF = 0.35
 LEF_MAX_DEG = 25.0
 
@@ -70,23 +72,6 @@ def smooth_clip(x, lo, hi, blend):
     up = np.clip(x - hi + blend, 0.0, 2 * blend)
     down = np.clip(lo + blend - x, 0.0, 2 * blend)
     return np.clip(x, lo - blend, hi + blend) - up * up / (4 * blend) + down * down / (4 * blend)
-
-
-def _derived_tables(tables) -> dict[str, np.ndarray]:
-    """Increments of the README build-up formed on the nodes (δe = 0 slices, a20, r30)."""
-    t, ax = tables.tables, tables.axes
-    i1, i2 = int(np.flatnonzero(ax["DH1"] == 0)[0]), int(np.flatnonzero(ax["DH2"] == 0)[0])
-    d = dict(t)
-    for c in ("cx", "cz", "cm"):
-        d[f"{c}_de0"] = t[c][:, :, i1]
-    for c in ("cn", "cl"):
-        d[f"{c}_de0"] = t[c][:, :, i2]
-    base0 = {"cy": t["cy"], "cn": d["cn_de0"], "cl": d["cl_de0"]}
-    for c in ("cy", "cn", "cl"):
-        d[f"d{c}_r30"] = t[f"{c}_r30"] - base0[c]
-        d[f"d{c}_a20"] = t[f"{c}_a20"] - base0[c]
-        d[f"{c}_a20_lef"] = t[f"{c}_a20_lef"] - t[f"{c}_lef"]
-    return d
 
 
 def build_up(v, beta_deg, d_lef, d_a, d_r, x_cg, cbar_over_b) -> dict:
@@ -164,7 +149,7 @@ class NumpyGridModel:
     def __init__(self, tables, P: dict, lef_blend_deg: float = 1.0):
         self.ax = {k: np.asarray(v, float) for k, v in tables.axes.items()}
         self.D = {k: bessel_slopes(v) for k, v in self.ax.items()}
-        self.t = _derived_tables(tables)
+        self.t = derived_tables(tables)
         self.P, self.blend = P, lef_blend_deg
 
     def _w(self, axis, x):
@@ -230,7 +215,7 @@ class ScipyPointModel:
         from eqscan.model.tables import TABLE_SPECS
         ax = {k: np.asarray(v, float) for k, v in tables.axes.items()}
         da, de, dr = (float(u) for u in controls_deg)
-        t = _derived_tables(tables)
+        t = derived_tables(tables)
         axes_of = {k: TABLE_SPECS[k][1] for k in TABLE_SPECS}
         for c in ("cx", "cz", "cm", "cn", "cl"):
             axes_of[f"{c}_de0"] = axes_of[c][:2]

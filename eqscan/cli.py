@@ -13,7 +13,7 @@ import tomllib
 from pathlib import Path
 
 from eqscan._settings import ConfigError
-from eqscan.config.loader import build_config, parse_sweep
+from eqscan.config.loader import apply_overrides, build_config, parse_sweep
 from eqscan.config.schema import StudyConfig
 from eqscan.io.checkpoint import CheckpointError
 from eqscan.model.tables import TableError
@@ -31,7 +31,6 @@ def _load(args) -> tuple[StudyConfig, dict, str]:
     if args.aerodata:
         overrides.append(f'aero.data_dir="{args.aerodata}"')
     config = build_config(StudyConfig, tree, origin=str(path), overrides=overrides)
-    from eqscan.config.loader import apply_overrides
     return config, apply_overrides(tree, overrides), str(path)
 
 

@@ -111,12 +111,13 @@ class AeroModel:
         return self.alpha1.method
 
 
-def build_aero(tables: TableSet, method: str = "c1", lef_blend_deg: float = 1.0) -> AeroModel:
-    """Fit every table of ``tables`` with ``method`` ("c1" default, or "linear").
+def derived_tables(tables: TableSet) -> dict[str, np.ndarray]:
+    """The tables plus the build-up's increments formed on the nodes (NumPy).
 
-    Increments that combine tables on the same axes (rudder, aileron, the δe = 0 slices)
-    are formed on the nodes before fitting, which is exact since the fits are linear in
-    the data.
+    ``<c>_de0``: the δe = 0 slices; ``d<c>_r30``, ``d<c>_a20``: rudder and aileron
+    increments over the δe = 0 base; ``<c>_a20_lef`` = C(a20, LEF 0) − C(LEF 0), the ALPHA2
+    part of ΔC_a20,lef (its ALPHA1 part −ΔC_a20 is added in the build-up). Forming them on
+    the nodes is exact because the fits are linear in the data.
     """
     t, ax = tables.tables, tables.axes
     i_de0_dh1 = int(np.flatnonzero(ax["DH1"] == 0.0)[0])
@@ -130,9 +131,15 @@ def build_aero(tables: TableSet, method: str = "c1", lef_blend_deg: float = 1.0)
     for c in ("cy", "cn", "cl"):
         derived[f"d{c}_r30"] = t[f"{c}_r30"] - base0[c]
         derived[f"d{c}_a20"] = t[f"{c}_a20"] - base0[c]
-        # ΔC_a20,lef = C(a20, LEF 0) − C(LEF 0) − ΔC_a20; the ALPHA2 part is stored here,
-        # the ALPHA1 part −ΔC_a20 is added in the build-up.
         derived[f"{c}_a20_lef"] = t[f"{c}_a20_lef"] - t[f"{c}_lef"]
+    return derived
+
+
+def build_aero(tables: TableSet, method: str = "c1", lef_blend_deg: float = 1.0) -> AeroModel:
+    """Fit every table of ``tables`` (and the increments of :func:`derived_tables`) with
+    ``method`` ("c1" default, or "linear")."""
+    ax = tables.axes
+    derived = derived_tables(tables)
     stack = lambda keys: jnp.asarray(np.stack([derived[k] for k in keys]))
     basis = lambda name: AxisBasis.build(ax[name], method)
     return AeroModel(
@@ -140,7 +147,7 @@ def build_aero(tables: TableSet, method: str = "c1", lef_blend_deg: float = 1.0)
         dh1=basis("DH1"), dh2=basis("DH2"),
         t3_dh1=stack(_G3_DH1), t3_dh2=stack(_G3_DH2), t2_a1=stack(_G2_A1),
         t2_a2=stack(_G2_A2), t1_a1=stack(_G1_A1), t1_a2=stack(_G1_A2),
-        t_eta=jnp.asarray(t["eta_el"]),
+        t_eta=jnp.asarray(derived["eta_el"]),
         lef_blend_deg=float(lef_blend_deg) if method == "c1" else 0.0)
 
 

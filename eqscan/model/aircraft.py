@@ -13,7 +13,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from eqscan._settings import check_settings, setting
+from eqscan._settings import ConfigError, check_settings, setting
 
 SLUG_KG = 14.59390294
 FT_M = 0.3048
@@ -65,7 +65,6 @@ class Aircraft:
     def __post_init__(self):
         check_settings(self, "aircraft.")
         if self.Ix_kgm2 * self.Iz_kgm2 <= self.Ixz_kgm2**2:
-            from eqscan._settings import ConfigError
             raise ConfigError(f"aircraft.Ixz_kgm2 = {self.Ixz_kgm2}: need Ix Iz > Ixz^2")
 
     @property

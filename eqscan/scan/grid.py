@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from eqscan._settings import check_settings, setting
+from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.model.aero import AeroModel, range_flags
 from eqscan.model.aircraft import NondimParams
 from eqscan.model.eom import Controls, lef_equilibrium_deg
@@ -51,7 +51,6 @@ class GridSettings:
 
     def __post_init__(self):
         check_settings(self, "scan.grid.")
-        from eqscan._settings import ConfigError
         if self.alpha_max_deg <= self.alpha_min_deg:
             raise ConfigError(f"scan.grid.alpha_max_deg = {self.alpha_max_deg}: must exceed "
                               f"alpha_min_deg = {self.alpha_min_deg}")
