@@ -13,23 +13,27 @@ import tomllib
 from pathlib import Path
 
 from eqscan._settings import ConfigError
-from eqscan.config.loader import apply_overrides, build_config, parse_sweep
+from eqscan.config.loader import _toml_value, apply_overrides, build_config, parse_sweep
 from eqscan.config.schema import StudyConfig
 from eqscan.io.checkpoint import CheckpointError
-from eqscan.model.tables import TableError
+from eqscan.io.lock import OutputError
+from eqscan.io.result_check import ResultFileError, check_result_file, reading
+from eqscan.io.signals import Terminated, raise_terminated
+from eqscan.limits import GIB, Limits, ResourceError
+from eqscan.model.tables import TableError, read_text_limited
 
 
 def _load(args) -> tuple[StudyConfig, dict, str]:
     path = Path(args.config)
-    if not path.is_file():
-        raise ConfigError(f"{path}: configuration file not found")
     try:
-        tree = tomllib.loads(path.read_text())
+        tree = tomllib.loads(read_text_limited(path, "configuration file"))
+    except TableError as exc:
+        raise ConfigError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: invalid TOML: {exc}") from None
     overrides = list(args.set or [])
     if args.aerodata:
-        overrides.append(f'aero.data_dir="{args.aerodata}"')
+        overrides.append(f"aero.data_dir={_toml_value(args.aerodata)}")
     config = build_config(StudyConfig, tree, origin=str(path), overrides=overrides)
     return config, apply_overrides(tree, overrides), str(path)
 
@@ -43,7 +47,10 @@ def _cmd_run(args, stages=None) -> int:
     config, tree, origin = _load(args)
     sweeps = [parse_sweep(s, StudyConfig) for s in (args.sweep or [])]
     out = Path(args.output) if args.output else _default_out(args.config)
-    path = run_study(config, out, stages=stages, sweeps=sweeps, base_tree=tree, origin=origin,
+    limits = Limits(max_memory_bytes=args.max_memory_gib and args.max_memory_gib * GIB,
+                    max_disk_bytes=args.max_disk_gib and args.max_disk_gib * GIB)
+    path = run_study(config, out, limits=limits, stages=stages, sweeps=sweeps, base_tree=tree,
+                     origin=origin,
                      overwrite=args.overwrite, resume=args.resume, quiet=args.quiet,
                      seeds=getattr(args, "seeds", None),
                      branches_file=getattr(args, "branches", None))
@@ -72,14 +79,23 @@ def _cmd_bench(args) -> int:
 
 def _cmd_plot(args) -> int:
     from eqscan.plot.all import plot_all
-    for png in plot_all(args.file, args.output):
+    check_result_file(args.file)
+    with reading(args.file):
+        pngs = plot_all(args.file, args.output)
+    if not pngs:
+        raise ResultFileError(f"{args.file}: holds no scan fields, branches or multistart "
+                              f"to draw")
+    for png in pngs:
         print(png)
     return 0
 
 
 def _cmd_info(args) -> int:
     from eqscan.info import summary
-    print(summary(args.file))
+    check_result_file(args.file)
+    with reading(args.file):
+        text = summary(args.file)
+    print(text)
     return 0
 
 
@@ -98,6 +114,10 @@ def _study_parser(sub, name: str, help_text: str):
     p.add_argument("--figures", metavar="DIR", help="figure folder (default <output>_figures)")
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+    p.add_argument("--max-memory-gib", type=float, metavar="GIB",
+                   help="refuse a study estimated to need more memory (default: half the RAM)")
+    p.add_argument("--max-disk-gib", type=float, metavar="GIB",
+                   help="refuse a study estimated to need more disk (default: the free space)")
     return p
 
 
@@ -142,18 +162,33 @@ def enable_compilation_cache() -> None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
+_INPUT_ERRORS = (ConfigError, TableError, CheckpointError, FileExistsError, FileNotFoundError,
+                 OutputError, ResourceError, ResultFileError)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Exit 0 on success; 2 with one ``eqscan: error:`` line for bad input, an unusable
+    output or a failed write; 130 on SIGINT, 143 on SIGTERM (finished chunks kept)."""
     args = build_parser().parse_args(argv)
     enable_compilation_cache()
+    import signal
+    try:
+        previous = signal.signal(signal.SIGTERM, raise_terminated)
+    except ValueError:          # not the main thread: leave SIGTERM alone
+        previous = None
     try:
         return args.func(args)
-    except (ConfigError, TableError, CheckpointError, FileExistsError, FileNotFoundError) as exc:
+    except _INPUT_ERRORS as exc:
         print(f"eqscan: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("eqscan: interrupted; finished chunks are kept, rerun with --resume",
+    except KeyboardInterrupt as exc:
+        what = "terminated" if isinstance(exc, Terminated) else "interrupted"
+        print(f"eqscan: {what}; finished chunks are kept, rerun with --resume",
               file=sys.stderr)
-        return 130
+        return 143 if isinstance(exc, Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

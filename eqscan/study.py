@@ -17,6 +17,10 @@ from eqscan.config.loader import build_config, config_to_toml, sweep_points
 from eqscan.config.schema import AeroSettings, StudyConfig
 from eqscan.io.checkpoint import ChunkStore, partial_path, run_chunks
 from eqscan.io.hdf5 import atomic_h5, write_config
+from eqscan.io.lock import OutputError, OutputLock, check_output_target, remove_stale_temporaries
+from eqscan.io.result_check import check_result_file, reading
+from eqscan.io.signals import deferred_interrupts
+from eqscan.limits import MAX_CASES, Limits, check_resources, estimate
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
 from eqscan.io.branches import write_branches
@@ -45,7 +49,8 @@ def expand_sweeps(config: StudyConfig, sweeps: list[tuple[str, tuple]],
         return [Case(config, {})]
     cases = []
     for overrides in sweep_points(sweeps):
-        cfg = build_config(StudyConfig, base_tree, origin=origin, overrides=list(overrides))
+        cfg = build_config(StudyConfig, base_tree, origin=origin, overrides=list(overrides),
+                           override_label="--sweep")
         values = {o.split("=", 1)[0]: float(o.split("=", 1)[1]) for o in overrides}
         cases.append(Case(cfg, values))
     return cases
@@ -192,32 +197,57 @@ def _problem_for(config: StudyConfig, aero_cache: dict):
     return aero_cache[key]
 
 
-def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, ...] | None = None,
-              sweeps: list[tuple[str, tuple]] = (), base_tree: dict | None = None,
-              origin: str = "configuration", overwrite: bool = False, resume: bool = False,
-              quiet: bool = False, seeds: str | Path | None = None,
-              branches_file: str | Path | None = None) -> Path:
+def run_study(config: StudyConfig, out_path: str | Path, *, limits: Limits | None = None,
+              **options) -> Path:
     """Run ``stages`` (default: config.stages) and write ``out_path`` atomically.
 
     The continuation starts from this run's scan, or, without a scan stage, from the
     equilibria of the scan file ``seeds``. The multistart is cross-checked against this
-    run's branches, or those of ``branches_file``.
+    run's branches, or those of ``branches_file``. ``options`` are those of
+    :func:`_run_locked`.
+
+    Before any work: the output is checked (not a directory, writable, free space for the
+    estimate of :mod:`eqscan.limits`), its lock taken (:class:`~eqscan.io.lock.OutputLock`,
+    held to the end), temporaries of an interrupted final write removed, and the seed or
+    branch file checked.
     """
     out_path = Path(out_path)
+    check_output_target(out_path, options.get("overwrite", False))
+    with OutputLock(out_path, quiet=options.get("quiet", False)):
+        remove_stale_temporaries(out_path, options.get("quiet", False))
+        return _run_locked(config, out_path, limits=limits or Limits(), **options)
+
+
+def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] | None = None,
+                sweeps: list[tuple[str, tuple]] = (), base_tree: dict | None = None,
+                origin: str = "configuration", overwrite: bool = False, resume: bool = False,
+                quiet: bool = False, seeds: str | Path | None = None,
+                branches_file: str | Path | None = None, limits: Limits = Limits()) -> Path:
     if out_path.exists() and not overwrite:
         raise FileExistsError(f"{out_path} exists; pass --overwrite to replace it")
     stages = tuple(config.stages if stages is None else stages)
+    n_cases = int(np.prod([len(v) for _, v in sweeps])) if sweeps else 1
+    if n_cases > MAX_CASES:
+        raise OutputError(f"--sweep: {n_cases} sweep points, more than {MAX_CASES}; "
+                          f"split the study into several runs")
     cases = expand_sweeps(config, list(sweeps), base_tree or {}, origin)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    store = ChunkStore(partial_path(out_path), config=config_to_toml(config) + repr(list(sweeps)))
+    check_resources(estimate([c.config for c in cases], stages), out_path.parent, limits)
+    if seeds is not None and "continuation" in stages and "scan" not in stages:
+        check_result_file(seeds, "scan")
+    if branches_file is not None and "multistart" in stages:
+        check_result_file(branches_file, "branches")
     aero_cache: dict = {}
+    table_hashes = sorted({_aero_for(c.config, aero_cache)[0].sha256 for c in cases})
+    store = ChunkStore(partial_path(out_path), config=config_to_toml(config)
+                       + repr(list(sweeps)) + repr(table_hashes))
     scan = run_scan_stage(cases, store, resume, quiet, aero_cache) if "scan" in stages else None
     branches = None
     if "continuation" in stages:
         if scan is not None:
             controls, eq = scan["controls"], scan["equilibria"]
         elif seeds is not None:
-            controls, eq = read_seeds(seeds)
+            with reading(seeds):
+                controls, eq = read_seeds(seeds)
         else:
             raise FileNotFoundError("the continuation needs zero-gravity seeds: run the scan "
                                     "stage too, or pass --seeds SCAN.h5")
@@ -226,9 +256,25 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
     if "multistart" in stages:
         reference = branches
         if reference is None and branches_file is not None:
-            reference = branches_from_file(branches_file)
+            with reading(branches_file):
+                reference = branches_from_file(branches_file)
         multistart = run_multistart_stage(cases, reference, store, resume, quiet, aero_cache)
     tables, _ = _aero_for(config, aero_cache)
+    try:
+        with deferred_interrupts() as pending:
+            _write_result(out_path, overwrite, pending, tables, config, stages, sweeps,
+                          scan, branches, multistart)
+    except OSError as exc:      # a full disk, a vanished directory: the chunks are kept
+        raise OutputError(f"{out_path}: writing the result failed ({exc}); the finished "
+                          f"chunks are kept, free space and rerun with --resume") from None
+    store.remove()
+    return out_path
+
+
+def _write_result(out_path, overwrite, pending, tables, config, stages, sweeps, scan,
+                  branches, multistart) -> None:
+    """The result file, atomically; a SIGINT/SIGTERM held back by ``pending`` during the
+    HDF5 writes aborts it before the rename (nothing is kept half-written)."""
     with atomic_h5(out_path, overwrite=overwrite) as f:
         write_provenance(f, provenance(tables.sha256))
         write_config(f, config)
@@ -245,5 +291,5 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
         for index, result, check in multistart or ():
             parent = f if len(multistart) == 1 else f.require_group(f"cases/case{index:04d}")
             write_multistart(parent, result, check)
-    store.remove()
-    return out_path
+        f.flush()
+        pending.raise_if_any()

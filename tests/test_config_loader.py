@@ -118,7 +118,8 @@ def test_bad_set_errors_say_they_came_from_set(tmp_path):
         load_config(path, Run, ["scan.step_deg"])
     with pytest.raises(ConfigError, match=r"--set seed\.x=1: seed is a value, not a table"):
         load_config(path, Run, ["seed=1", "seed.x=1"])
-    with pytest.raises(ConfigError, match=r"\(with --set scan\.alpha_range_deg=\[5, 1\]\)"):
+    with pytest.raises(ConfigError, match=r"^--set scan\.alpha_range_deg=\[5, 1\] \(with .*run"
+                                          r"\.toml\): scan\.alpha_range_deg"):
         load_config(path, Run, ["scan.alpha_range_deg=[5, 1]"])
 
 

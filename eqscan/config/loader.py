@@ -30,6 +30,7 @@ from eqscan._settings import ConfigError, _check_value, _type_ok
 
 _KEY_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*(\.[A-Za-z_][A-Za-z0-9_-]*)*$")
 _NONE = "none"
+MAX_SWEEP_POINTS = 10_000   # values of one --sweep (each point is a full configuration)
 
 
 # ----------------------------------------------------------------------------- overrides
@@ -43,28 +44,30 @@ def _parse_value(text: str) -> Any:
     return parsed["v"] if list(parsed) == ["v"] else text
 
 
-def _split_override(item: str) -> tuple[str, Any]:
+def _split_override(item: str, label: str = "--set") -> tuple[str, Any]:
     key, sep, value = item.partition("=")
     key = key.strip()
     if not sep or not _KEY_RE.match(key):
-        raise ConfigError(f"--set {item!r}: expected key=value with a dotted key, "
-                          f"e.g. scan.step_deg=0.2")
+        raise ConfigError(f"{label} {item!r}: expected key=value with a dotted key, "
+                          f"e.g. scan.grid.step_deg=0.2")
     return key, _parse_value(value.strip())
 
 
-def _apply(tree: Mapping, overrides: Iterable[str]) -> tuple[dict, dict[str, str]]:
-    """Overrides applied to a deep copy of ``tree``, and ``{dotted key: "--set ..."}``."""
+def _apply(tree: Mapping, overrides: Iterable[str],
+           label: str = "--set") -> tuple[dict, dict[str, str]]:
+    """Overrides applied to a deep copy of ``tree``, and ``{dotted key: "<label> ..."}``
+    (``label``: the option they came from, ``--set`` or ``--sweep``)."""
     out, sources = copy.deepcopy(dict(tree)), {}
     for item in overrides:
-        key, value = _split_override(item)
+        key, value = _split_override(item, label)
         node, parts = out, key.split(".")
         for depth, part in enumerate(parts[:-1]):
             node = node.setdefault(part, {})
             if not isinstance(node, dict):
-                raise ConfigError(f"--set {item}: {'.'.join(parts[:depth + 1])} is a value, "
+                raise ConfigError(f"{label} {item}: {'.'.join(parts[:depth + 1])} is a value, "
                                   f"not a table")
         node[parts[-1]] = value
-        sources[key] = f"--set {item}"
+        sources[key] = f"{label} {item}"
     return out, sources
 
 
@@ -123,12 +126,57 @@ def _field_default(f: dataclasses.Field) -> Any:
 
 
 def _where(key: str, sources: Mapping[str, str], origin: str) -> str:
-    return sources.get(key, origin)
+    """The option that set ``key`` (or a key below it), else the file ``origin``."""
+    if key in sources:
+        return sources[key]
+    below = [s for k, s in sources.items() if k.startswith(key + ".")]
+    return below[0] if below else origin
 
 
-def _unknown_key(key: str, name: str, allowed: list[str], table: str, where: str) -> ConfigError:
+def _all_keys(cls: type, prefix: str = "") -> list[str]:
+    """Every dotted key of the settings class ``cls`` (tables expanded)."""
+    out, hints = [], typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if f.init:
+            out += (_all_keys(hints[f.name], prefix + f.name + ".") if _is_table(hints[f.name])
+                    else [prefix + f.name])
+    return out
+
+
+def _suggest(name: str, allowed: list[str], table: str, cls: type | None) -> str | None:
+    """A key that exists: a close name in this table, else the same or a close name in
+    one of its sub-tables (``scan.step_deg`` -> ``scan.grid.step_deg``)."""
     close = difflib.get_close_matches(name, allowed, n=1)
-    hint = f"; did you mean {(table + '.' if table else '') + close[0]!r}?" if close else ""
+    if close:
+        return (table + "." if table else "") + close[0]
+    if cls is None:
+        return None
+    deeper = _all_keys(cls, table + "." if table else "")
+    leaves = {k.rsplit(".", 1)[-1]: k for k in deeper}
+    close = difflib.get_close_matches(name, list(leaves), n=1)
+    return leaves[close[0]] if close else None
+
+
+def _rekey(message: str, cls: type, prefix: str) -> str:
+    """A cross-field error of ``cls`` with its keys under ``prefix``, where the class sits
+    in the configuration tree (a class used at several places names one of them)."""
+    fields = [f.name for f in dataclasses.fields(cls)]
+    m = re.match(r"([A-Za-z_][\w.]*)", message)
+    parts = m.group(1).split(".") if m else []
+    j = next((n for n, part in enumerate(parts) if part in fields), None)
+    if not j or not fields:
+        return message
+    old = ".".join(parts[:j]) + "."
+    if old == prefix:
+        return message
+    alternatives = "|".join(map(re.escape, fields))
+    return re.sub(rf"(?<![\w.]){re.escape(old)}(?=({alternatives})\b)", prefix, message)
+
+
+def _unknown_key(key: str, name: str, allowed: list[str], table: str, where: str,
+                 cls: type | None = None) -> ConfigError:
+    close = _suggest(name, allowed, table, cls)
+    hint = f"; did you mean {close!r}?" if close else ""
     scope = f"in [{table}]" if table else "at the top level"
     return ConfigError(f"{where}: unknown key {key!r}{hint} "
                        f"(allowed keys {scope}: {', '.join(allowed)})")
@@ -142,7 +190,8 @@ def _build(cls: type, tree: Mapping, prefix: str, base: Any, sources: Mapping[st
     for name in tree:
         if name not in fields:
             key = prefix + name
-            raise _unknown_key(key, name, sorted(fields), table, _where(key, sources, origin))
+            raise _unknown_key(key, name, sorted(fields), table, _where(key, sources, origin),
+                               cls)
     kwargs = {}
     for name, f in fields.items():
         key, tp = prefix + name, hints[name]
@@ -168,16 +217,17 @@ def _build(cls: type, tree: Mapping, prefix: str, base: Any, sources: Mapping[st
         return cls(**kwargs)
     except ConfigError as err:  # a cross-field check in __post_init__
         via = [s for k, s in sources.items() if k.startswith(prefix)]
-        extra = f" (with {', '.join(via)})" if via else ""
-        raise ConfigError(f"{origin}{extra}: {err}") from None
+        where = f"{', '.join(via)} (with {origin})" if via else origin
+        raise ConfigError(f"{where}: {_rekey(str(err), cls, prefix)}") from None
 
 
 def build_config(schema_cls: type, tree: Mapping, *, origin: str = "configuration",
-                 overrides: Sequence[str] = ()) -> Any:
-    """An instance of ``schema_cls`` from a nested dict, with ``--set`` overrides applied."""
+                 overrides: Sequence[str] = (), override_label: str = "--set") -> Any:
+    """An instance of ``schema_cls`` from a nested dict, with overrides applied (named
+    ``override_label`` in messages: ``--set``, or ``--sweep`` for sweep points)."""
     if not isinstance(tree, Mapping):
         raise ConfigError(f"{origin}: expected a table, got {type(tree).__name__}")
-    merged, sources = _apply(tree, overrides)
+    merged, sources = _apply(tree, overrides, override_label)
     return _build(schema_cls, merged, "", None, sources, origin)
 
 
@@ -207,7 +257,7 @@ def _field_at(schema_cls: type, key: str) -> tuple[Any, dict]:
         fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
         if part not in fields:
             table = ".".join(parts[:depth])
-            raise _unknown_key(key, part, sorted(fields), table, f"--sweep {key}")
+            raise _unknown_key(key, part, sorted(fields), table, f"--sweep {key}", cls)
         tp = typing.get_type_hints(cls)[part]
         if depth < len(parts) - 1:
             if not _is_table(tp):
@@ -233,6 +283,9 @@ def parse_sweep(text: str, schema_cls: type | None = None) -> tuple[str, tuple]:
     except ValueError:
         raise ConfigError(f"--sweep {text!r}: start and stop must be numbers and num an "
                           f"integer") from None
+    if num > MAX_SWEEP_POINTS:
+        raise ConfigError(f"--sweep {text!r}: num = {num}, more than {MAX_SWEEP_POINTS} "
+                          f"points; split the study into several runs")
     if not (math.isfinite(start) and math.isfinite(stop)) or num < 1 or (num == 1 and
                                                                           start != stop):
         raise ConfigError(f"--sweep {text!r}: need finite start/stop and num >= 2 "

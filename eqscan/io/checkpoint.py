@@ -8,8 +8,14 @@ crash or kill loses at most the chunk being written, and a torn or foreign chunk
 ignored and recomputed. A single HDF5 side file could not promise that: a process killed
 while HDF5 updates its metadata can leave the whole file unreadable.
 
-Each stage records a fingerprint (SHA-256 of the resolved configuration, the stage name
-and the number of chunks); resuming with a different one is refused.
+Each stage records a fingerprint (SHA-256 of the resolved configuration, which the
+caller makes include the table hash, the stage name and the number of chunks); resuming
+with a different one is refused. Each chunk carries a SHA-256 of its index, its
+fingerprint and every array (name, dtype, shape, bytes), verified whenever it is read: a
+chunk with flipped bytes, truncated, or copied under another index is reported (one
+stderr line, and in :attr:`ChunkStore.rejected`) and recomputed, never used.
+
+The store has one writer: callers hold :class:`eqscan.io.lock.OutputLock` on the result.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import hashlib
 import json
 import os
 import re
+import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -85,6 +92,29 @@ def _read_tree(group: h5py.Group) -> dict[str, Any]:
     return out
 
 
+def chunk_checksum(stage: str, i: int, fingerprint: str, arrays: Mapping[str, Any]) -> str:
+    """SHA-256 of a chunk: its stage, index and fingerprint, then every array of the
+    (nested) dict in sorted key order as name, dtype, shape and bytes (strings as UTF-8)."""
+    digest = hashlib.sha256(f"{stage}\0{int(i)}\0{fingerprint}".encode())
+    _hash_tree(digest, "", arrays)
+    return digest.hexdigest()
+
+
+def _hash_tree(digest, prefix: str, arrays: Mapping[str, Any]) -> None:
+    for key in sorted(arrays):
+        value = arrays[key]
+        if isinstance(value, Mapping):
+            _hash_tree(digest, f"{prefix}{key}/", value)
+            continue
+        arr = np.asarray(value)
+        kind = "str" if arr.dtype.kind in "OU" else arr.dtype.str
+        digest.update(f"\0{prefix}{key}\0{kind}\0{arr.shape}\0".encode())
+        if kind == "str":
+            digest.update("\0".join(str(v) for v in arr.ravel()).encode())
+        else:
+            digest.update(np.ascontiguousarray(arr).tobytes())
+
+
 class ChunkStore:
     """Finished chunks of one run, keyed by ``(stage, i)``.
 
@@ -95,6 +125,7 @@ class ChunkStore:
     def __init__(self, path: str | os.PathLike, config: Any = ""):
         self.path = Path(path)
         self.config_hash = config_fingerprint(config)
+        self.rejected: list[tuple[str, int, str]] = []   # (stage, chunk, why) recomputed
         if self.path.exists() and not (self.path / _MARKER).is_file():
             if not self.path.is_dir() or any(self.path.iterdir()):
                 raise CheckpointError(f"{self.path} exists and is not an eqscan checkpoint")
@@ -136,6 +167,8 @@ class ChunkStore:
         if meta is not None and not resume:
             self._clear_stage(stage)
         self._stage_dir(stage).mkdir(parents=True, exist_ok=True)
+        for tmp in self._stage_dir(stage).glob(".chunk_*.tmp*"):   # a write cut by a kill
+            tmp.unlink(missing_ok=True)
         marker = self.path / _MARKER
         if not marker.exists():
             marker.write_text(json.dumps({"format": 1}))
@@ -151,16 +184,42 @@ class ChunkStore:
         return None if meta is None else meta.get("fingerprint")
 
     def done(self, stage: str, i: int) -> bool:
-        """Whether chunk ``i`` of ``stage`` was saved completely under this fingerprint."""
+        """Whether chunk ``i`` of ``stage`` was saved completely under this fingerprint and
+        its checksum verifies (a chunk that fails is reported once, see :meth:`load_verified`)."""
+        return self.load_verified(stage, i) is not None
+
+    def load_verified(self, stage: str, i: int) -> dict[str, Any] | None:
+        """The arrays of chunk ``i`` if it is there, whole and verified, else None.
+
+        A chunk file that exists but fails (unreadable, incomplete, other fingerprint,
+        other index, checksum mismatch) is reported on stderr once and recorded in
+        :attr:`rejected`; the caller recomputes it.
+        """
         path, fp = self._chunk_path(stage, i), self._expected(stage)
         if fp is None or not path.is_file():
-            return False
+            return None
         try:
             with h5py.File(path, "r") as h5:
-                return (int(h5.attrs.get("complete", 0)) == 1
-                        and h5.attrs.get("fingerprint") == fp)
-        except Exception:  # torn or foreign file: recompute the chunk
-            return False
+                attrs = dict(h5.attrs)
+                data = _read_tree(h5)
+        except Exception as exc:  # torn or foreign file: recompute the chunk
+            return self._reject(stage, i, f"unreadable ({type(exc).__name__})")
+        if int(attrs.get("complete", 0)) != 1:
+            return self._reject(stage, i, "incomplete")
+        if attrs.get("fingerprint") != fp:
+            return None             # an older run's chunk: silently superseded
+        if int(attrs.get("chunk", -1)) != int(i):
+            return self._reject(stage, i, f"holds chunk {attrs.get('chunk')}")
+        if attrs.get("sha256") != chunk_checksum(stage, i, fp, data):
+            return self._reject(stage, i, "checksum mismatch")
+        return data
+
+    def _reject(self, stage: str, i: int, why: str) -> None:
+        if (stage, int(i), why) not in self.rejected:
+            self.rejected.append((stage, int(i), why))
+            print(f"eqscan: checkpoint {self._chunk_path(stage, i)} failed verification "
+                  f"({why}); recomputing it", file=sys.stderr)
+        return None
 
     def save(self, stage: str, i: int, arrays: Mapping[str, Any]) -> dict[str, Any]:
         """Save chunk ``i`` (a possibly nested dict of arrays); return it as numpy arrays."""
@@ -172,15 +231,16 @@ class ChunkStore:
             _write_tree(h5, data)
             h5.attrs["fingerprint"] = fp
             h5.attrs["chunk"] = int(i)
+            h5.attrs["sha256"] = chunk_checksum(stage, i, fp, data)
             h5.attrs["complete"] = 1       # last: marks the chunk as whole
         return data
 
     def load(self, stage: str, i: int) -> dict[str, Any]:
-        """The arrays saved for chunk ``i``; :class:`CheckpointError` if it is not done."""
-        if not self.done(stage, i):
+        """The verified arrays of chunk ``i``; :class:`CheckpointError` if it is not done."""
+        data = self.load_verified(stage, i)
+        if data is None:
             raise CheckpointError(f"{self.path}: chunk {i} of stage {stage!r} is not done")
-        with h5py.File(self._chunk_path(stage, i), "r") as h5:
-            return _read_tree(h5)
+        return data
 
     def _clear_stage(self, stage: str) -> None:
         d = self._stage_dir(stage)
@@ -225,8 +285,9 @@ def run_chunks(stage: str, n_chunks: int, compute: Callable[[int], Mapping[str, 
         report(n_done, n_chunks)
     results, count = [], n_done
     for i in range(n_chunks):
-        if store.done(stage, i):
-            results.append(store.load(stage, i))
+        data = store.load_verified(stage, i)
+        if data is not None:
+            results.append(data)
             continue
         arrays = compute(i)
         if not isinstance(arrays, Mapping):

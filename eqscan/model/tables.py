@@ -18,11 +18,16 @@ import hashlib
 import math
 import os
 import re
+import stat
 from pathlib import Path
 
 import numpy as np
 
 ENV_VAR = "EQSCAN_AERODATA"
+MAX_FILE_BYTES = 4 * 2**20      # the largest TP-1538 table is ~10 kB; configs are small too
+#: The number syntax of the table files: optional sign, digits with an optional fraction,
+#: optional exponent (no '_' separators, inf, nan or non-ASCII digits as float() takes).
+NUMBER_RE = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
 AXIS_NAMES = ("ALPHA1", "ALPHA2", "BETA1", "DH1", "DH2")
 
 #: Table key in eqscan -> (file-name prefix, axes). Keys follow the README's build-up:
@@ -124,8 +129,40 @@ def resolve_data_dir(data_dir: str | os.PathLike | None = None) -> Path:
                      f"pass it explicitly, set {ENV_VAR}, or set aero.data_dir in the config")
 
 
+def read_text_limited(path: Path, what: str = "table file",
+                      max_bytes: int = MAX_FILE_BYTES) -> str:
+    """The UTF-8 text of the regular file ``path``, at most ``max_bytes`` long.
+
+    One :class:`TableError` for a missing, non-regular (directory, FIFO, device),
+    unreadable, too large or non-UTF-8 (UTF-16, binary) file; nothing is read from a
+    FIFO or device, and never more than ``max_bytes + 1`` bytes.
+    """
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise TableError(f"{path}: {what} not found") from None
+    except OSError as exc:
+        raise TableError(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        kind = "a directory" if stat.S_ISDIR(mode) else "not a regular file"
+        raise TableError(f"{path}: {what} is {kind}")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise TableError(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    if len(data) > max_bytes:
+        raise TableError(f"{path}: {what} larger than {max_bytes} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise TableError(f"{path}: {what} is not UTF-8 text (byte {exc.start}: "
+                         f"{data[exc.start:exc.start + 1]!r}); binary or UTF-16?") from None
+
+
 def _parse_numbers(path: Path) -> np.ndarray:
-    text = path.read_text()
+    text = read_text_limited(path)
     values = []
     for line_no, line in enumerate(text.splitlines(), start=1):
         for match in re.finditer(r"\S+", line):
@@ -133,8 +170,11 @@ def _parse_numbers(path: Path) -> np.ndarray:
             try:
                 value = float(token)
             except ValueError:
+                value = None
+            if value is None or (math.isfinite(value) and not NUMBER_RE.fullmatch(token)):
                 raise TableError(f"{path}: unparsable token {token!r} at line {line_no}, "
-                                 f"column {match.start() + 1}") from None
+                                 f"column {match.start() + 1} (expected a number like "
+                                 f"-0.1837, +5.0 or 1e-3)")
             if not math.isfinite(value):
                 raise TableError(f"{path}: non-finite value {token!r} at line {line_no}, "
                                  f"column {match.start() + 1}")
@@ -143,12 +183,20 @@ def _parse_numbers(path: Path) -> np.ndarray:
 
 
 def _find_files(directory: Path) -> dict[str, Path]:
-    """Map 'ALPHA1' and table prefixes (e.g. 'CX0120') to the files that carry them."""
-    found: dict[str, Path] = {}
+    """Map 'ALPHA1' and table prefixes (e.g. 'CX0120') to the one file that carries each;
+    a :class:`TableError` lists the candidates where several files match."""
+    found: dict[str, list[Path]] = {}
     for path in sorted(directory.glob("*.dat")):
-        found.setdefault(path.stem.split("_")[0] if path.stem not in AXIS_NAMES else path.stem,
-                         path)
-    return found
+        key = path.stem if path.stem in AXIS_NAMES else path.stem.split("_")[0]
+        found.setdefault(key, []).append(path)
+    prefixes = set(AXIS_NAMES) | {p for p, _ in TABLE_SPECS.values()}
+    several = {k: v for k, v in found.items() if k in prefixes and len(v) > 1}
+    if several:
+        listing = "; ".join(f"{k}: {', '.join(repr(p.name) for p in v)}"
+                            for k, v in sorted(several.items()))
+        raise TableError(f"{directory}: more than one file for a table ({listing}); "
+                         f"keep exactly one file per table")
+    return {k: v[0] for k, v in found.items()}
 
 
 def _expected_name(prefix: str, axes: tuple[str, ...]) -> str:
@@ -180,7 +228,7 @@ def load_tables(data_dir: str | os.PathLike | None = None) -> TableSet:
 
     digest = hashlib.sha256()
     for name in AXIS_NAMES:
-        digest.update(files[name].name.encode() + files[name].read_bytes())
+        digest.update(files[name].name.encode() + read_text_limited(files[name]).encode())
     tables = {}
     for key, (prefix, table_axes) in TABLE_SPECS.items():
         path = files[prefix]
@@ -195,5 +243,5 @@ def load_tables(data_dir: str | os.PathLike | None = None) -> TableSet:
                              f"({' x '.join(f'{a}={axes[a].size}' for a in table_axes)}), "
                              f"found {values.size}")
         tables[key] = values.reshape(shape, order="F")
-        digest.update(path.name.encode() + path.read_bytes())
+        digest.update(path.name.encode() + read_text_limited(path).encode())
     return TableSet(axes=axes, tables=tables, sha256=digest.hexdigest(), directory=str(directory))

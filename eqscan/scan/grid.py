@@ -57,6 +57,11 @@ class GridSettings:
         if self.beta_max_deg <= self.beta_min_deg:
             raise ConfigError(f"scan.grid.beta_max_deg = {self.beta_max_deg}: must exceed "
                               f"beta_min_deg = {self.beta_min_deg}")
+        span = min(self.alpha_max_deg - self.alpha_min_deg, self.beta_max_deg - self.beta_min_deg)
+        if self.step_deg > span:   # the axis would collapse to one point: nothing to scan
+            raise ConfigError(f"scan.grid.step_deg = {self.step_deg}: larger than the "
+                              f"smallest range of the grid ({span} deg); need step_deg <= "
+                              f"alpha_max_deg - alpha_min_deg and beta_max_deg - beta_min_deg")
 
     def axes_deg(self) -> tuple[np.ndarray, np.ndarray]:
         """α (Na,) and β (Nb,) in degrees, both ends included (step rounded to fit)."""

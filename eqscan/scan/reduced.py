@@ -97,12 +97,20 @@ def quadratic_coefficients(c: Coefficients, P: NondimParams, Q0, Qp, R0, Rp):
 
 
 def quadratic_roots(L1, L2, L3):
-    """(p₁, p₂) = (−L2 ± √Δ)/(2 L1) without cancellation; Δ clipped at 0."""
+    """(p₁, p₂) = (−L2 ± √Δ)/(2 L1) without cancellation; Δ clipped at 0.
+
+    At L1 = 0 (β = 0 exactly: Qp = 0) the quadratic is linear, its one root is L3/big =
+    −L3/L2 and the other has gone to infinity: big/L1 would be ±inf (or 0/0) and every
+    field built from it non-finite. That root is set to 0 there instead; the point is
+    flagged singular (|L1| ≈ 0) by the scan, so the placeholder is never used.
+    """
     sqrt_delta = jnp.sqrt(jnp.maximum(L2 * L2 - 4 * L1 * L3, 0.0))
     s = jnp.where(L2 >= 0, 1.0, -1.0)
     big = -0.5 * (L2 + s * sqrt_delta)         # never a difference of close numbers
     big = jnp.where(big == 0, jnp.finfo(big.dtype).tiny, big)
-    root_a, root_b = big / L1, L3 / big        # root_a pairs with −s√Δ, root_b with +s√Δ
+    linear = L1 == 0
+    root_a = jnp.where(linear, 0.0, big / jnp.where(linear, 1.0, L1))
+    root_b = L3 / big                          # root_a pairs with −s√Δ, root_b with +s√Δ
     p1 = jnp.where(s > 0, root_b, root_a)
     p2 = jnp.where(s > 0, root_a, root_b)
     return p1, p2
