@@ -79,7 +79,7 @@ def _cmd_bench(args) -> int:
 
 def _cmd_plot(args) -> int:
     from eqscan.plot.all import plot_all
-    check_result_file(args.file)
+    check_result_file(args.file, "results")
     with reading(args.file):
         pngs = plot_all(args.file, args.output)
     if not pngs:
@@ -92,7 +92,7 @@ def _cmd_plot(args) -> int:
 
 def _cmd_info(args) -> int:
     from eqscan.info import summary
-    check_result_file(args.file)
+    check_result_file(args.file, "results")
     with reading(args.file):
         text = summary(args.file)
     print(text)

@@ -227,12 +227,16 @@ class ChunkStore:
         if fp is None:
             raise CheckpointError(f"{self.path}: call begin({stage!r}, ...) before save")
         data = _to_numpy(arrays)
-        with atomic_h5(self._chunk_path(stage, i), overwrite=True) as h5:
-            _write_tree(h5, data)
-            h5.attrs["fingerprint"] = fp
-            h5.attrs["chunk"] = int(i)
-            h5.attrs["sha256"] = chunk_checksum(stage, i, fp, data)
-            h5.attrs["complete"] = 1       # last: marks the chunk as whole
+        try:
+            with atomic_h5(self._chunk_path(stage, i), overwrite=True) as h5:
+                _write_tree(h5, data)
+                h5.attrs["fingerprint"] = fp
+                h5.attrs["chunk"] = int(i)
+                h5.attrs["sha256"] = chunk_checksum(stage, i, fp, data)
+                h5.attrs["complete"] = 1       # last: marks the chunk as whole
+        except OSError as exc:   # a full disk: the chunks saved so far stay usable
+            raise CheckpointError(f"{self._chunk_path(stage, i)}: saving the chunk failed "
+                                  f"({exc}); free space and rerun with --resume") from None
         return data
 
     def load(self, stage: str, i: int) -> dict[str, Any]:

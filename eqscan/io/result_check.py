@@ -14,6 +14,7 @@ import h5py
 
 #: What a command needs from the file -> (HDF5 path that must exist, how to make one).
 NEEDS = {
+    "results": (("scan", "continuation", "multistart", "cases"), "the results of a stage"),
     "scan": ("scan/equilibria", "a scan (eqscan scan ... -o FILE)"),
     "branches": ("continuation/branches", "continuation branches (eqscan run or continue)"),
 }
@@ -44,9 +45,11 @@ def check_result_file(path: str | os.PathLike, need: str | None = None) -> Path:
             if "eqscan_version" not in f.attrs:
                 raise ResultFileError(f"{path}: an HDF5 file, but not an eqscan result "
                                       f"(no eqscan_version attribute on its root)")
-            if need is not None and NEEDS[need][0] not in f:
-                raise ResultFileError(f"{path}: has no /{NEEDS[need][0]}; expected a file "
-                                      f"with {NEEDS[need][1]}")
+            groups, what = NEEDS[need] if need is not None else ((), "")
+            groups = (groups,) if isinstance(groups, str) else groups
+            if groups and not any(g in f for g in groups):
+                raise ResultFileError(f"{path}: has no {' or '.join('/' + g for g in groups)}; "
+                                      f"expected a file with {what}")
     return path
 
 

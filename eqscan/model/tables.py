@@ -27,7 +27,7 @@ ENV_VAR = "EQSCAN_AERODATA"
 MAX_FILE_BYTES = 4 * 2**20      # the largest TP-1538 table is ~10 kB; configs are small too
 #: The number syntax of the table files: optional sign, digits with an optional fraction,
 #: optional exponent (no '_' separators, inf, nan or non-ASCII digits as float() takes).
-NUMBER_RE = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+NUMBER_RE = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?")
 AXIS_NAMES = ("ALPHA1", "ALPHA2", "BETA1", "DH1", "DH2")
 
 #: Table key in eqscan -> (file-name prefix, axes). Keys follow the README's build-up:
