@@ -2,8 +2,9 @@
 
 :func:`estimate` counts what the stages keep: the scan's grid fields (per grid point, per
 control vector: σ_q, σ_r, p̂, q̂, r̂ for both roots in float64, 2 uint8 flags and Δ:
-90 B) held in memory about three times over (the blocks, their concatenation over α, the
-stack over cases) and written twice on disk (the checkpoint store, then the result
+90 B) held in memory about four times over (the blocks, their concatenation over α, the
+stack over cases, the file's image, see :func:`eqscan.io.hdf5.atomic_h5`) and written
+twice on disk (the checkpoint store, then the result
 file), plus one block's working set (≈ 600 B a point of ``chunk_rows + 1`` rows); the
 multistart's per-start results (≈ 140 B a start, see :mod:`eqscan.multistart.run`) in
 memory and on disk. :func:`check_resources` refuses a study whose estimate exceeds the
@@ -73,14 +74,14 @@ def estimate(configs: list, stages: tuple[str, ...]) -> Estimate:
                 fields += float(na) * nb * k * FIELD_BYTES_PER_POINT
             block = max(block, float(min(c.scan.grid.chunk_rows, na) + 1) * nb * k
                         * BLOCK_BYTES_PER_POINT)
-        memory += 3 * fields + block
+        memory += 4 * fields + block
         disk += 2 * fields
         na, nb = grid_points(configs[0].scan.grid)
         parts.append(f"scan grid {na} x {nb} x {len(configs)} case(s): fields "
                      f"{fields / GIB:.3g} GiB")
     if "multistart" in stages:
         starts = float(sum(c.multistart.n_starts * _n_controls(c.controls) for c in configs))
-        memory += starts * START_BYTES
+        memory += 2 * starts * START_BYTES
         disk += starts * START_BYTES
         parts.append(f"multistart {starts:.3g} starts: {starts * START_BYTES / GIB:.3g} GiB")
     return Estimate(memory, disk + DISK_MARGIN_BYTES, "; ".join(parts) or "no stage")

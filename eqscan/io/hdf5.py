@@ -10,6 +10,7 @@ and numpy, not eqscan's model.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import re
@@ -46,6 +47,10 @@ def atomic_h5(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator[h
 
     On any exception (KeyboardInterrupt included) the temporary file is removed and an
     existing file at ``path`` is left untouched. Readers never see a half-written file.
+
+    HDF5 builds the file in memory and it reaches the disk in one plain write: a full
+    disk is then one ``OSError`` (ENOSPC), where HDF5 writing to disk itself raised a
+    cascade of errors from its half-flushed state (and once crashed the process).
     """
     target = Path(path)
     if target.exists() and not overwrite:
@@ -56,13 +61,16 @@ def atomic_h5(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator[h
     os.close(fd)
     tmp = Path(tmp_name)
     try:
-        h5 = h5py.File(tmp, "w")
+        image = io.BytesIO()
+        h5 = h5py.File(image, "w")
         try:
             yield h5
             h5.flush()
         finally:
             h5.close()
         with open(tmp, "rb+") as fh:
+            fh.write(image.getbuffer())
+            fh.flush()
             os.fsync(fh.fileno())
         if target.exists() and not overwrite:  # appeared while we were writing
             raise FileExistsError(f"{target} already exists; pass --overwrite to replace it")
