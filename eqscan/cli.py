@@ -162,8 +162,10 @@ def enable_compilation_cache() -> None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
+# OSError last: any file-system failure not met by a check (it names the file), never a
+# traceback
 _INPUT_ERRORS = (ConfigError, TableError, CheckpointError, FileExistsError, FileNotFoundError,
-                 OutputError, ResourceError, ResultFileError)
+                 OutputError, ResourceError, ResultFileError, OSError)
 
 
 def main(argv: list[str] | None = None) -> int:
