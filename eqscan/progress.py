@@ -1,7 +1,10 @@
 """Throttled progress lines for long runs: ``scan: 12/40 chunks  3.1 chunk/s  ETA 9 s``.
 
-Lives outside the numerical core; other modules take a plain ``progress(done, total)``
-callback, which :meth:`Progress.as_callback` provides.
+On a terminal (the stream is a TTY) the line is redrawn in place (``\\r``) and ends with
+one newline; in a log file or pipe each update is its own line; in a Jupyter notebook
+with tqdm installed a ``tqdm.auto`` bar is shown instead. Lives outside the numerical
+core; other modules take a plain ``progress(done, total)`` callback, which
+:meth:`Progress.as_callback` provides.
 """
 
 from __future__ import annotations
@@ -22,9 +25,36 @@ def format_duration(seconds: float) -> str:
     return f"{s // 3600} h {s % 3600 // 60:02d} min"
 
 
+def singular(unit: str) -> str:
+    """English singular of a plural unit: chunks → chunk, branches → branch, starts → start."""
+    if unit.endswith(("ches", "shes", "sses", "xes")):
+        return unit[:-2]
+    return unit[:-1] if unit.endswith("s") and len(unit) > 1 else unit
+
+
+def in_notebook() -> bool:
+    """True inside a Jupyter kernel (IPython's ZMQ shell)."""
+    shell = sys.modules.get("IPython")
+    try:
+        return type(shell.get_ipython()).__name__ == "ZMQInteractiveShell"
+    except AttributeError:
+        return False
+
+
+def _notebook_bar(total: int, label: str, unit: str):
+    """A ``tqdm.auto`` bar when running in a notebook and tqdm is installed, else None."""
+    if not in_notebook():
+        return None
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, desc=label, unit=singular(unit))
+
+
 def format_rate(per_second: float, unit: str) -> str:
     """``3.1 chunk/s``, or ``20.0 s/chunk`` when slower than one per second."""
-    one = unit[:-1] if unit.endswith("s") and len(unit) > 1 else unit
+    one = singular(unit)
     if per_second >= 1.0:
         return f"{per_second:.1f} {one}/s"
     return f"{1.0 / per_second:.1f} s/{one}"
@@ -49,6 +79,10 @@ class Progress:
         self._n0 = 0            # position at which rate measurement starts
         self._last_print: float | None = None
         self._printed_n: int | None = None
+        isatty = getattr(self.stream, "isatty", None)
+        self._tty = bool(isatty and isatty())
+        self._open_line = False  # a redrawn TTY line waits for its newline
+        self._bar = None if quiet else _notebook_bar(self.total, label, unit)
 
     # -- reporting
     def update(self, n: int = 1) -> None:
@@ -90,17 +124,35 @@ class Progress:
     def _maybe_print(self, force: bool = False) -> None:
         if self.quiet:
             return
+        if self._bar is not None:
+            self._bar.total = self.total
+            self._bar.update(self.n - self._bar.n)
+            return
         now = self._clock()
         last = self.n >= self.total
         due = self._last_print is None or now - self._last_print >= self._min_interval
         if (force or last or due) and self._printed_n != self.n:
-            self.stream.write(self.line() + "\n")
-            self.stream.flush()
+            self._write(self.line(), last)
             self._last_print, self._printed_n = now, self.n
 
+    def _write(self, line: str, last: bool) -> None:
+        """A new line per update, or on a TTY the current line redrawn (\\r, clear to end)."""
+        if self._tty:
+            self.stream.write("\r" + line + "\x1b[K" + ("\n" if last else ""))
+            self._open_line = not last
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
     def close(self) -> None:
-        """Print the final state if it has not been printed yet."""
+        """Print the final state if it has not been printed yet (and end a redrawn line)."""
         self._maybe_print(force=True)
+        if self._bar is not None:
+            self._bar.close()
+        if self._open_line:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._open_line = False
 
     def __enter__(self) -> Progress:
         return self

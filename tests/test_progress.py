@@ -2,7 +2,9 @@
 
 import io
 
-from eqscan.progress import Progress, format_duration, format_rate
+import pytest
+
+from eqscan.progress import Progress, format_duration, format_rate, singular
 
 
 class FakeClock:
@@ -77,3 +79,59 @@ def test_duration_and_rate_formats():
         "0 s", "59 s", "3 min 20 s", "2 h 05 min"]
     assert format_rate(3.14, "chunks") == "3.1 chunk/s"
     assert format_rate(0.05, "chunks") == "20.0 s/chunk"
+
+
+class FakeTTY(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_terminal_redraws_one_line_and_ends_it_once():
+    clock, buf = FakeClock(), FakeTTY()
+    with Progress(3, "continuation", stream=buf, clock=clock, unit="branches",
+                  min_interval_s=0.0) as prog:
+        for _ in range(3):
+            clock.t += 2.0
+            prog.update()
+    out = buf.getvalue()
+    assert out.count("\n") == 1 and out.endswith("\n")
+    assert out.count("\r") == 3                 # every update redrew the same line
+    assert out.split("\r")[-1].startswith("continuation: 3/3 branches  2.0 s/branch  done")
+
+
+def test_interrupted_terminal_line_is_ended_by_close():
+    clock, buf = FakeClock(), FakeTTY()
+    with Progress(10, "scan", stream=buf, clock=clock, min_interval_s=0.0) as prog:
+        clock.t += 1.0
+        prog.update(4)
+    assert buf.getvalue().endswith("\x1b[K\n") and buf.getvalue().count("\n") == 1
+
+
+def test_plurals_of_units():
+    assert [singular(u) for u in ("branches", "chunks", "starts", "blocks", "s", "boxes")] == \
+        ["branch", "chunk", "start", "block", "s", "box"]
+    assert format_rate(0.5, "branches") == "2.0 s/branch"
+
+
+def test_notebook_uses_tqdm_auto(monkeypatch):
+    tqdm_auto = pytest.importorskip("tqdm.auto")
+    import eqscan.progress as progress_mod
+    monkeypatch.setattr(progress_mod, "in_notebook", lambda: True)
+    created = []
+
+    class Bar(tqdm_auto.tqdm):
+        def __init__(self, *a, **k):
+            super().__init__(*a, file=io.StringIO(), **k)
+            created.append(self)
+    monkeypatch.setattr(tqdm_auto, "tqdm", Bar)
+    buf = io.StringIO()
+    with Progress(5, "multistart", stream=buf, unit="chunks") as prog:
+        prog.update(2)
+        prog.update(3)
+    assert buf.getvalue() == ""                 # the bar, not lines, shows the progress
+    assert len(created) == 1 and created[0].n == 5 and created[0].unit == "chunk"
+
+
+def test_not_a_notebook_outside_a_kernel():
+    from eqscan.progress import in_notebook
+    assert in_notebook() is False

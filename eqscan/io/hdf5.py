@@ -21,6 +21,12 @@ from typing import Any
 import h5py
 import numpy as np
 
+#: CF conventions the files follow, and the version of eqscan's own layout (``/scan``,
+#: ``/continuation``, ``/multistart``): the major number changes when a reader of the
+#: previous layout would misread a file. Both are root attributes of every result file.
+CONVENTIONS = "CF-1.10"
+SCHEMA_VERSION = "1.0"
+
 # Attributes that h5py / netCDF use to implement dimension scales; hidden by the readers.
 _SCALE_ATTRS = {"DIMENSION_LIST", "REFERENCE_LIST", "CLASS", "NAME",
                 "_Netcdf4Dimid", "_Netcdf4Coordinates", "_nc3_strict"}
@@ -40,6 +46,13 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
+def _umask_mode(mode: int = 0o666) -> int:
+    """``mode`` less the process umask: what ``open(..., "w")`` would have given the file."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return mode & ~umask
+
+
 @contextlib.contextmanager
 def atomic_h5(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator[h5py.File]:
     """Yield an h5py.File on a temporary file beside ``path``; move it into place on success.
@@ -53,6 +66,7 @@ def atomic_h5(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator[h
     if not target.parent.is_dir():
         raise FileNotFoundError(f"{target}: directory {target.parent} does not exist")
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.tmp", dir=target.parent or ".")
+    os.fchmod(fd, _umask_mode())  # mkstemp makes 0600; a result is meant to be shared
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -157,6 +171,11 @@ def _attach_dims(ds: h5py.Dataset, dims: tuple[str, ...] | None) -> None:
         ds.dims[axis].attach_scale(scale)
 
 
+def attach_dims(ds: h5py.Dataset, dims: tuple[str, ...]) -> None:
+    """Attach the dimension scales ``dims`` (found in ds's group or above) to ``ds``."""
+    _attach_dims(ds, dims)
+
+
 def _as_storable(name: str, data: Any) -> np.ndarray:
     arr = np.asarray(data)
     if arr.dtype.kind == "b":
@@ -175,7 +194,11 @@ def _create(group: h5py.Group, name: str, data: np.ndarray, **kwargs) -> h5py.Da
 def write_array(group: h5py.Group, name: str, data: Any, *, units: str, long_name: str,
                 dims: tuple[str, ...] | None = None, attrs: Mapping[str, Any] | None = None,
                 compression: str | None = None) -> h5py.Dataset:
-    """Write an array with ``units`` and ``long_name``; ``dims`` names its dimension scales."""
+    """Write an array with ``units`` and ``long_name``; ``dims`` names its dimension scales.
+
+    ``units`` is one UDUNITS string ("1" for a number without dimension), never empty.
+    """
+    _check_units(name, units)
     arr = _as_storable(name, data)
     ds = _create(group, name, arr, compression=compression if arr.ndim else None)
     set_attrs(ds, {"units": units, "long_name": long_name, **(attrs or {})})
@@ -183,9 +206,16 @@ def write_array(group: h5py.Group, name: str, data: Any, *, units: str, long_nam
     return ds
 
 
+def _check_units(name: str, units: str) -> None:
+    if not isinstance(units, str) or not units.strip():
+        raise ValueError(f"{name}: units must be a non-empty UDUNITS string (\"1\" for a "
+                         f"dimensionless number), got {units!r}")
+
+
 def make_dimension(group: h5py.Group, name: str, values: Any, units: str,
                    long_name: str) -> h5py.Dataset:
     """A 1-D coordinate variable that is also an HDF5 dimension scale named ``name``."""
+    _check_units(name, units)
     arr = _as_storable(name, values)
     if arr.ndim != 1:
         raise ValueError(f"dimension {name!r} must be 1-D, got shape {arr.shape}")
@@ -196,7 +226,9 @@ def make_dimension(group: h5py.Group, name: str, values: Any, units: str,
 
 
 def _cf_word(meaning: str) -> str:
-    return re.sub(r"\s+", "_", meaning.strip())
+    """One CF flag_meanings word: runs of characters other than letters, digits and
+    ``_ - . + @`` (blanks, commas, parentheses, ...) become one ``_`` (CF 1.10, sec. 3.5)."""
+    return re.sub(r"[^A-Za-z0-9_.+@-]+", "_", meaning.strip()).strip("_")
 
 
 def write_mask(group: h5py.Group, name: str, data: Any, meanings: Mapping[int, str], *,
@@ -220,6 +252,7 @@ def write_mask(group: h5py.Group, name: str, data: Any, meanings: Mapping[int, s
                          f"(meanings given for {codes})")
     ds = _create(group, name, arr.astype(np.uint8), compression=compression if arr.ndim else None)
     ds.attrs["long_name"] = long_name or name
+    ds.attrs["units"] = "1"
     ds.attrs["flag_values"] = np.asarray(codes, dtype=np.uint8)
     ds.attrs["flag_meanings"] = " ".join(_cf_word(meanings[c]) for c in codes)
     _attach_dims(ds, dims)
@@ -287,12 +320,32 @@ def _read_dataset(ds: h5py.Dataset) -> np.ndarray:
     return np.asarray(ds[()])
 
 
+def check_schema(h5: h5py.Group) -> str:
+    """The file's ``eqscan_schema_version``; :class:`SchemaError` if it is newer (major)
+    than this eqscan reads. Files from before the attribute existed read as ``"0"``."""
+    found = str(_decode_attr(h5.file.attrs.get("eqscan_schema_version", "0")))
+    try:
+        major = int(found.split(".")[0])
+    except ValueError:
+        raise SchemaError(f"{h5.file.filename}: eqscan_schema_version = {found!r} is not "
+                          f"a version number 'MAJOR.MINOR'") from None
+    if major > int(SCHEMA_VERSION.split(".")[0]):
+        raise SchemaError(f"{h5.file.filename}: eqscan_schema_version = {found!r}, but this "
+                          f"eqscan reads layouts up to {SCHEMA_VERSION}; upgrade eqscan")
+    return found
+
+
+class SchemaError(ValueError):
+    """A result file's layout version is not one this eqscan can read."""
+
+
 @contextlib.contextmanager
 def _opened(path_or_group: str | os.PathLike | h5py.Group) -> Iterator[h5py.Group]:
     if isinstance(path_or_group, h5py.Group):
         yield path_or_group
         return
     with h5py.File(path_or_group, "r") as h5:
+        check_schema(h5)
         yield h5
 
 

@@ -6,10 +6,14 @@
                                  da_deg, de_deg, dr_deg, n_starts, n_clusters, status_counts
                                  (JSON), timing (JSON), settings_json, eqscan_kind = "multistart"
       start (start)              dimension scale, start index
-      coordinate (coordinate)    dimension scale 0..5; attrs names, units (the start columns)
-      unknown (unknown)          dimension scale 0..7; attrs names, units (the unknowns X)
-      starts (start, coordinate) start points: V ft/s, α, β rad, Ω rad/s (signed), θ, φ rad
-      x (start, unknown)         last iterate X = (v, α, β, p̂, q̂, r̂, θ, φ) at V_ref
+      coordinate (coordinate)    string dimension scale: the start columns' names
+      coordinate_units (coordinate)  each start column's unit (auxiliary coordinate)
+      unknown (unknown)          string dimension scale: the unknowns' names (v, alpha_rad, ...)
+      unknown_units (unknown)    each unknown's unit (auxiliary coordinate)
+      starts (start, coordinate) start points: V ft/s, α, β rad, Ω rad/s (signed), θ, φ rad;
+                                 no single units attribute (see coordinate_units)
+      x (start, unknown)         last iterate X = (v, α, β, p̂, q̂, r̂, θ, φ) at V_ref;
+                                 ``xarray: ds.x.sel(unknown="alpha_rad")``
       status (start)             uint8, flag_values / flag_meanings of eqscan.solve.status
       iterations (start)         residual + Jacobian evaluations
       residual (start)           max |f| of the weighted residual at x
@@ -38,7 +42,7 @@ import h5py
 import numpy as np
 
 from eqscan._settings import settings_to_dict
-from eqscan.io.hdf5 import (atomic_h5, flag_meanings, make_dimension, read_group, set_attrs,
+from eqscan.io.hdf5 import (atomic_h5, attach_dims, flag_meanings, make_dimension, read_group, set_attrs,
                             write_array, write_json_attr, write_mask, write_table)
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.multistart.equilibrium import START_UNITS, UNKNOWN_NAMES, UNKNOWN_UNITS
@@ -102,23 +106,37 @@ def _write_crosscheck(g: h5py.Group, cc: dict) -> None:
     write_table(h, "branch_points", cols)
 
 
+def _write_columns(g: h5py.Group, name: str, values, dim: str, names, units, what: str,
+                   long_name: str, comp) -> None:
+    """A (start, column) array whose columns have different units: the dimension ``dim`` is
+    a string coordinate of the column names (``ds[name].sel({dim: "alpha_rad"})``) and
+    ``<dim>_units`` the auxiliary coordinate of each column's unit. The array has no single
+    ``units`` attribute, since none would be true for every column (CF 1.10, sec. 3.1)."""
+    if len(names) != len(units) or len(names) != values.shape[1]:
+        raise ValueError(f"{name}: {values.shape[1]} columns, {len(names)} names, "
+                         f"{len(units)} units")
+    make_dimension(g, dim, np.asarray(names, dtype=object), "1", f"{what} name")
+    write_array(g, f"{dim}_units", np.asarray(units, dtype=object), units="1", dims=(dim,),
+                long_name=f"units of each {what}")
+    ds = g.create_dataset(name, data=np.asarray(values), compression=comp)
+    set_attrs(ds, {"long_name": long_name, "coordinates": f"{dim}_units"})
+    attach_dims(ds, ("start", dim))
+
+
 def write_multistart(root: h5py.Group, result: dict, crosscheck: dict | None = None) -> h5py.Group:
     """Write :func:`eqscan.multistart.run.run_multistart`'s result (and a cross-check)."""
     g = root.create_group(GROUP)
     ps = result["per_start"]
-    n, names = ps["x"].shape[0], result.get("start_names", ())
+    n = ps["x"].shape[0]
+    names = tuple(result.get("start_names", ())) or tuple(
+        f"c{j}" for j in range(ps["starts"].shape[1]))
     make_dimension(g, "start", np.arange(n, dtype=np.int64), "1", "start index")
-    set_attrs(make_dimension(g, "coordinate", np.arange(ps["starts"].shape[1], dtype=np.int64),
-                             "1", "start coordinate index"),
-              {"names": list(names), "coordinate_units": list(result.get("start_units", START_UNITS))})
-    set_attrs(make_dimension(g, "unknown", np.arange(8, dtype=np.int64), "1", "unknown index"),
-              {"names": list(UNKNOWN_NAMES), "unknown_units": list(UNKNOWN_UNITS)})
     comp = "gzip" if n > 4096 else None
-    write_array(g, "starts", ps["starts"], units=" ".join(START_UNITS), dims=("start", "coordinate"),
-                long_name="start points (" + ", ".join(names) + ")", compression=comp)
-    write_array(g, "x", ps["x"], units=" ".join(UNKNOWN_UNITS), dims=("start", "unknown"),
-                long_name="last iterate (v, alpha, beta, p_hat, q_hat, r_hat, theta, phi)",
-                compression=comp)
+    _write_columns(g, "starts", ps["starts"], "coordinate", names,
+                   tuple(result.get("start_units", START_UNITS)), "start coordinate",
+                   "start points (" + ", ".join(names) + ")", comp)
+    _write_columns(g, "x", ps["x"], "unknown", UNKNOWN_NAMES, UNKNOWN_UNITS, "unknown",
+                   "last iterate (v, alpha, beta, p_hat, q_hat, r_hat, theta, phi)", comp)
     write_mask(g, "status", ps["status"], STATUS_MEANINGS, long_name="why the solve stopped",
                dims=("start",), compression=comp)
     write_array(g, "iterations", ps["iterations"], units="1", dims=("start",), compression=comp,
@@ -169,7 +187,8 @@ def read_multistart(path_or_group) -> dict:
     attrs = dict(tree["attrs"])
     for key in ("status_counts", "timing", "settings_json"):
         attrs[key] = json.loads(attrs[key])
-    attrs["start_names"] = tree["array_attrs"]["coordinate"]["names"]
+    attrs["start_names"] = [str(v) for v in a["coordinate"]]
+    attrs["start_units"] = [str(v) for v in a["coordinate_units"]]
     cc = tree["groups"].get("crosscheck")
     cross = None if cc is None else {"attrs": cc["attrs"],
                                      "equilibria": _table(cc["groups"]["equilibria"]),

@@ -15,7 +15,7 @@ from typing import Any
 
 import h5py
 
-from eqscan.io.hdf5 import set_attrs
+from eqscan.io.hdf5 import CONVENTIONS, SCHEMA_VERSION, set_attrs
 
 _PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
@@ -73,6 +73,8 @@ def provenance(table_hash: str | None) -> dict[str, Any]:
         "jaxlib_version": _version("jaxlib"),
         "numpy_version": _version("numpy"),
         "h5py_version": _version("h5py"),
+        "scipy_version": _version("scipy"),
+        "matplotlib_version": _version("matplotlib"),
         "jax_devices": _devices(),
         "platform": platform.platform(),
         "hostname": socket.gethostname(),
@@ -84,5 +86,7 @@ def provenance(table_hash: str | None) -> dict[str, Any]:
 
 
 def write_provenance(h5file: h5py.Group, prov: dict[str, Any]) -> None:
-    """Write ``prov`` (from :func:`provenance`) as attributes of the root group."""
-    set_attrs(h5file.file, prov)
+    """Write ``prov`` (from :func:`provenance`) as attributes of the root group, with the
+    file's ``Conventions`` (CF) and ``eqscan_schema_version`` (checked by the readers)."""
+    set_attrs(h5file.file, {"Conventions": CONVENTIONS, "eqscan_schema_version": SCHEMA_VERSION,
+                            **prov})

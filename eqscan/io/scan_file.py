@@ -31,7 +31,7 @@ import string
 import h5py
 import numpy as np
 
-from eqscan.io.hdf5 import make_dimension, write_array, write_mask
+from eqscan.io.hdf5 import check_schema, make_dimension, write_array, write_mask
 from eqscan.scan.grid import FLAG_MEANINGS
 
 _STATE_COLUMNS = (("alpha_deg", "deg", "angle of attack"), ("beta_deg", "deg", "sideslip"),
@@ -70,6 +70,17 @@ def sweep_dim(key: str) -> str:
     return "sw_" + key.replace(".", "_")
 
 
+def sweep_units(key: str) -> str:
+    """Units of a swept configuration key, from its ``setting(unit=...)``; "1" when it has
+    none (a dimensionless number) or the key is not a StudyConfig key."""
+    from eqscan.config.loader import _field_at
+    from eqscan.config.schema import StudyConfig
+    try:
+        return _field_at(StudyConfig, key)[1].get("unit") or "1"
+    except Exception:  # an unknown key was refused long before; keep the file writable
+        return "1"
+
+
 def write_scan(root: h5py.Group, alpha_deg, beta_deg, controls: np.ndarray,
                sweep: dict[str, np.ndarray], fields: dict[str, np.ndarray] | None,
                eq: dict, attrs: dict, sweep_axes: dict[str, np.ndarray] | None = None
@@ -87,12 +98,13 @@ def write_scan(root: h5py.Group, alpha_deg, beta_deg, controls: np.ndarray,
     make_dimension(g, "case", np.arange(n_cases), "1", "case index (sweep point, control)")
     make_dimension(g, "control", np.arange(K), "1", "control vector index")
     for key, values in sweep_axes.items():
-        make_dimension(g, sweep_dim(key), np.asarray(values, float), "", f"swept {key}")
+        make_dimension(g, sweep_dim(key), np.asarray(values, float), sweep_units(key),
+                       f"swept {key}")
     for i, name in enumerate(("da_deg", "de_deg", "dr_deg")):
         write_array(g, name, controls[:, i], units="deg", long_name=name[:2] + " deflection",
                     dims=("case",))
     for key, values in sweep.items():
-        write_array(g, f"sweep_{key}", np.asarray(values, float), units="",
+        write_array(g, f"sweep_{key}", np.asarray(values, float), units=sweep_units(key),
                     long_name=f"swept value of {key}", dims=("case",))
     g.attrs["sweep_keys"] = json.dumps(list(sweep))
     lead_shape = tuple(len(v) for v in sweep_axes.values()) + (K,)
@@ -130,7 +142,8 @@ def _write_equilibria(g: h5py.Group, eq: dict) -> None:
                 long_name="control vector index", dims=("equilibrium",))
     write_array(e, "root", eq["root"], units="1", long_name="root of Eq. (18), 1 or 2",
                 dims=("equilibrium",))
-    e.create_dataset("label", data=np.asarray(equilibrium_labels(eq), dtype=h5py.string_dtype()))
+    write_array(e, "label", equilibrium_labels(eq).astype(str), units="1", dims=("equilibrium",),
+                long_name="equilibrium label: A, B, ... by increasing alpha per case, S1, ... symmetric")
     y = eq["y"].copy()
     y[:, :2] = np.rad2deg(y[:, :2])
     for j, (name, units, long_name) in enumerate(_STATE_COLUMNS):
@@ -159,6 +172,7 @@ def case_index(g: h5py.Group, case: int) -> tuple:
 def read_equilibria(path_or_group) -> dict[str, np.ndarray]:
     """The /scan/equilibria table as a dict of arrays (labels decoded)."""
     def read(g):
+        check_schema(g)
         e = g["scan/equilibria"] if "scan" in g else g["equilibria"]
         out = {k: e[k][()] for k in e.keys()}
         out["label"] = np.array([s.decode() if isinstance(s, bytes) else s for s in out["label"]])
