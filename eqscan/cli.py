@@ -1,4 +1,5 @@
-"""Command line: ``eqscan run|scan|continue|multistart|plot|info|bench`` (see README.md).
+"""Command line: ``eqscan run|scan|continue|multistart|plot|info|report|export|config|bench``
+(see README.md).
 
 Errors in the input (configuration, tables, existing outputs) end the program with exit
 status 2 and one line that names the file, key or value; nothing computed is lost (chunks
@@ -43,6 +44,9 @@ def _cmd_run(args, stages=None) -> int:
     config, tree, origin = _load(args)
     sweeps = [parse_sweep(s, StudyConfig) for s in (args.sweep or [])]
     out = Path(args.output) if args.output else _default_out(args.config)
+    if args.dry_run:
+        return _dry_run(config, tree, origin, sweeps, stages)
+    _start_logging(args, out)
     path = run_study(config, out, stages=stages, sweeps=sweeps, base_tree=tree, origin=origin,
                      overwrite=args.overwrite, resume=args.resume, quiet=args.quiet,
                      seeds=getattr(args, "seeds", None),
@@ -98,11 +102,100 @@ def _study_parser(sub, name: str, help_text: str):
     p.add_argument("--figures", metavar="DIR", help="figure folder (default <output>_figures)")
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+    _add_run_conveniences(p)
     return p
+
+
+def _add_run_conveniences(p) -> None:
+    """--dry-run and the logging options of the study commands."""
+    p.add_argument("--dry-run", action="store_true",
+                   help="print the resolved config, the cases, blocks, starts and a time "
+                        "estimate, then stop")
+    p.add_argument("-v", "--verbose", action="count", default=0,
+                   help="log more (-v: INFO, -vv: DEBUG) to stderr")
+    p.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                   help="log level for stderr (overrides -v); the log file beside the "
+                        "result (OUT.log) always gets INFO")
+
+
+def _start_logging(args, out: Path) -> None:
+    from eqscan.logs import setup_logging
+    level = args.log_level or ("DEBUG" if args.verbose > 1 else "INFO" if args.verbose else
+                               "WARNING")
+    setup_logging(level, out.with_suffix(out.suffix + ".log"))
+
+
+def _dry_run(config, tree, origin, sweeps, stages) -> int:
+    from eqscan.dryrun import describe, plan
+    from eqscan.study import expand_sweeps
+    cases = expand_sweeps(config, sweeps, tree, origin)
+    stages = tuple(config.stages if stages is None else stages)
+    print(describe(config, plan([c.config for c in cases], stages)))
+    return 0
+
+
+def _cmd_info_json(args) -> int:
+    import json
+
+    from eqscan.export import info_dict
+    print(json.dumps(info_dict(args.file), indent=1, ensure_ascii=False, default=str))
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from eqscan.export import export_csv
+    for path in export_csv(args.file, args.csv):
+        print(path)
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from eqscan.report import write_report
+    out = Path(args.output) if args.output else Path(args.file).with_suffix(".html")
+    print(write_report(args.file, out))
+    return 0
+
+
+def _cmd_config(args) -> int:
+    from eqscan.config.describe import schema_json, schema_markdown
+    from eqscan.config.loader import config_to_toml
+    if args.action == "schema":
+        print(schema_markdown() if args.markdown else schema_json(), end="")
+        return 0
+    if args.config is None:
+        print(config_to_toml(StudyConfig()), end="")
+        return 0
+    args.aerodata = None
+    print(config_to_toml(_load(args)[0]), end="")
+    return 0
+
+
+def _add_share_commands(sub) -> None:
+    """report, export and config: results and settings in forms people can share."""
+    p = sub.add_parser("report", help="one self-contained HTML page of a result file")
+    p.add_argument("file")
+    p.add_argument("-o", "--output", help="HTML file (default FILE.html)")
+    p.set_defaults(func=_cmd_report)
+    p = sub.add_parser("export", help="tables of a result file as CSV (units in the header)")
+    p.add_argument("file")
+    p.add_argument("--csv", metavar="DIR", required=True, help="folder for the CSV files")
+    p.set_defaults(func=_cmd_export)
+    p = sub.add_parser("config", help="the resolved configuration, or every key's schema")
+    p.add_argument("action", choices=("show", "schema"))
+    p.add_argument("config", nargs="?", help="TOML configuration (show; default: defaults)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override (show)")
+    p.add_argument("--markdown", action="store_true", help="schema as Markdown (docs/config.md)")
+    p.set_defaults(func=_cmd_config)
+
+
+def _version() -> str:
+    from eqscan.io.provenance import _version as module_version
+    return f"eqscan {module_version('eqscan')}"
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="eqscan", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True)
     _study_parser(sub, "run", "the whole study: the configured stages, one file, figures"
                   ).set_defaults(func=_cmd_run)
@@ -126,7 +219,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_plot)
     p = sub.add_parser("info", help="summary of a result file")
     p.add_argument("file")
-    p.set_defaults(func=_cmd_info)
+    p.add_argument("--json", action="store_true", help="everything as JSON (attributes, tables)")
+    p.set_defaults(func=lambda a: _cmd_info_json(a) if a.json else _cmd_info(a))
+    _add_share_commands(sub)
     return parser
 
 

@@ -9,6 +9,8 @@ drawn from the file alone.
 from __future__ import annotations
 
 import dataclasses
+import logging
+import time
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +64,7 @@ def load_aero(settings: AeroSettings):
 
 
 _AERO_CACHE: dict[tuple, tuple] = {}
+log = logging.getLogger(__name__)
 
 
 def _aero_for(config: StudyConfig, cache: dict):
@@ -211,7 +214,14 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
     out_path.parent.mkdir(parents=True, exist_ok=True)
     store = ChunkStore(partial_path(out_path), config=config_to_toml(config) + repr(list(sweeps)))
     aero_cache: dict = {}
+    t0 = time.perf_counter()
+    log.info("%s: stages %s, %d sweep point(s), resume=%s", out_path, ",".join(stages),
+             len(cases), resume)
+    log.debug("resolved configuration:\n%s", config_to_toml(config))
     scan = run_scan_stage(cases, store, resume, quiet, aero_cache) if "scan" in stages else None
+    if scan is not None:
+        log.info("scan: %d equilibria (%.1f s)", len(scan["equilibria"]["root"]),
+                 time.perf_counter() - t0)
     branches = None
     if "continuation" in stages:
         if scan is not None:
@@ -222,12 +232,14 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
             raise FileNotFoundError("the continuation needs zero-gravity seeds: run the scan "
                                     "stage too, or pass --seeds SCAN.h5")
         branches = run_continuation_stage(cases, controls, eq, quiet, aero_cache)
+        log.info("continuation: %d branches (%.1f s)", len(branches), time.perf_counter() - t0)
     multistart = None
     if "multistart" in stages:
         reference = branches
         if reference is None and branches_file is not None:
             reference = branches_from_file(branches_file)
         multistart = run_multistart_stage(cases, reference, store, resume, quiet, aero_cache)
+        log.info("multistart: %d case(s) (%.1f s)", len(multistart), time.perf_counter() - t0)
     tables, _ = _aero_for(config, aero_cache)
     with atomic_h5(out_path, overwrite=overwrite) as f:
         write_provenance(f, provenance(tables.sha256))
@@ -246,4 +258,5 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
             parent = f if len(multistart) == 1 else f.require_group(f"cases/case{index:04d}")
             write_multistart(parent, result, check)
     store.remove()
+    log.info("wrote %s (%.1f s)", out_path, time.perf_counter() - t0)
     return out_path
