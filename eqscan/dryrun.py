@@ -81,7 +81,7 @@ def describe(config: StudyConfig, p: dict) -> str:
              f"stages: {', '.join(p['stages'])}",
              f"cases: {p['cases']} ({p['sweep_points']} sweep point(s) x control vectors)"]
     if "scan_blocks" in p:
-        lines.append(f"scan: {p['scan_blocks']} blocks, {p['scan_points']:,} grid points"
+        lines.append(f"scan: {p['scan_blocks']} blocks, {p['scan_points']:,} alpha-beta points "
                      f"(x 2 roots)")
     if "branches_expected" in p:
         lines.append(f"continuation: about {p['branches_expected']} branches "

@@ -7,6 +7,7 @@ from pathlib import Path
 import h5py
 
 from eqscan.plot.branches import plot_fig2
+from eqscan.plot.eigen import plot_all_branch_eigenvalues
 from eqscan.plot.multistart import plot_multistart
 from eqscan.plot.scan import plot_fig1
 
@@ -27,6 +28,7 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
             written.append(plot_fig1(h5_path, out_dir / f"fig1_scan{suffix}.png", k))
     if has_branches:
         written.append(plot_fig2(h5_path, out_dir / "fig2_continuation.png"))
+        written += plot_all_branch_eigenvalues(h5_path, out_dir)
     for parent in multistart_parents:
         suffix = "" if parent == "/" else "_" + parent.rsplit("/", 1)[-1]
         written.append(plot_multistart(h5_path, out_dir / f"fig3_multistart{suffix}.png",

@@ -3,8 +3,10 @@
 Left: α–β projection of the converged final states coloured by the unique equilibrium
 they reached, basin counts in the legend, the unique equilibria marked (star: stable,
 X: unstable; hollow: symmetric) and labelled with their index and, when the file holds a
-cross-check, the continuation branch they lie on. Right: the same colours at the starts'
-α and β (jittered within the grid spacing), i.e. where each basin starts.
+cross-check, the continuation branch they lie on; labels green when stable, red when not.
+Right: one panel per start coordinate (V, α, β, Ω, θ, φ): for each of its grid values (or
+bins, for Sobol' starts) the fraction of the starts there that reached each equilibrium
+(same colours; grey: not converged), i.e. the basins' share along each coordinate.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from eqscan.io.multistart_file import read_multistart  # noqa: E402
+from eqscan.plot.scan import stability_colour  # noqa: E402
 
 _MAX_LEGEND = 20
 
@@ -30,11 +33,57 @@ def _colours(k: int) -> np.ndarray:
     return base[np.arange(k) % len(base)]
 
 
-def _jitter(values_deg, rng, frac: float = 0.35) -> np.ndarray:
-    """Uniform jitter of ± frac × the smallest spacing between distinct values."""
-    u = np.unique(np.round(values_deg, 9))
-    step = np.min(np.diff(u)) if u.size > 1 else 1.0
-    return values_deg + rng.uniform(-frac * step, frac * step, values_deg.shape)
+def basin_fractions(values: np.ndarray, cluster: np.ndarray, k_all: int,
+                    max_bins: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    """Basin shares along one start coordinate.
+
+    ``values`` (N,) of the coordinate, ``cluster`` (N,) the equilibrium reached (−1: none).
+    Groups are the distinct values when there are at most ``max_bins`` of them (a grid),
+    else ``max_bins`` equal bins. Returns the group centres (G,) and the fractions (G,
+    k_all + 1): column k the share of the group's starts that reached equilibrium k, the
+    last column those that did not converge; each row sums to 1.
+    """
+    u = np.unique(np.round(values, 12))
+    if u.size <= max_bins:
+        centres, group = u, np.searchsorted(u, np.round(values, 12))
+    else:
+        edges = np.linspace(values.min(), values.max(), max_bins + 1)
+        centres = 0.5 * (edges[:-1] + edges[1:])
+        group = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, max_bins - 1)
+    target = np.where(cluster >= 0, cluster, k_all)
+    counts = np.zeros((centres.size, k_all + 1))
+    np.add.at(counts, (group, target), 1.0)
+    return centres, counts / np.maximum(counts.sum(axis=1, keepdims=True), 1.0)
+
+
+def _coordinate_axis(name: str, unit: str, values: np.ndarray) -> tuple[np.ndarray, str]:
+    """Values and axis label for display: radians in degrees."""
+    if unit in ("rad", "rad/s"):
+        base = name.rsplit("_rad", 1)[0]
+        return np.rad2deg(values), f"{base} ({'deg' if unit == 'rad' else 'deg/s'})"
+    return values, f"{name} ({unit})"
+
+
+def _draw_basin_panels(axes, m: dict, colours: np.ndarray) -> None:
+    ps, k_all = m["per_start"], len(m["clusters"]["count"])
+    names = m["attrs"]["start_names"]
+    units = m["attrs"].get("start_units") or ["1"] * len(names)
+    grey = np.array([[0.75, 0.75, 0.75, 1.0]])
+    all_colours = np.vstack([colours, grey]) if k_all else grey
+    for j, ax in enumerate(np.ravel(axes)[:len(names)]):
+        centres, frac = basin_fractions(ps["starts"][:, j], ps["cluster"], k_all)
+        x, label = _coordinate_axis(names[j], units[j], centres)
+        width = 0.8 * (np.min(np.diff(x)) if x.size > 1 else 1.0)
+        bottom = np.zeros(x.size)
+        for k in range(k_all + 1):
+            ax.bar(x, frac[:, k], width, bottom=bottom, color=all_colours[k], lw=0)
+            bottom += frac[:, k]
+        ax.set_xlabel(label, fontsize=8)
+        ax.set_ylim(0, 1)
+        ax.tick_params(labelsize=7)
+    for ax in np.ravel(axes)[len(names):]:
+        ax.set_visible(False)
+    np.ravel(axes)[0].set_ylabel("fraction of starts", fontsize=8)
 
 
 def _labels(m: dict, k_all: int) -> list[str]:
@@ -43,7 +92,7 @@ def _labels(m: dict, k_all: int) -> list[str]:
     return [f"{k} ({branch[k]})" if branch[k] else str(k) for k in range(k_all)]
 
 
-def plot_multistart(h5_path, out_png, *, seed: int = 0, parent: str = "/") -> Path:
+def plot_multistart(h5_path, out_png, *, parent: str = "/") -> Path:
     """Draw the figure from ``<parent>/multistart`` of ``h5_path`` alone (module docstring)."""
     with h5py.File(h5_path, "r") as f:
         m = read_multistart(f[parent])
@@ -51,13 +100,14 @@ def plot_multistart(h5_path, out_png, *, seed: int = 0, parent: str = "/") -> Pa
     conv = ps["cluster"] >= 0
     lab, k_all = ps["cluster"][conv], len(cl["count"])
     colours, names = _colours(k_all), _labels(m, k_all)
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(14, 6.5), constrained_layout=True)
+    fig = plt.figure(figsize=(16, 6.8), constrained_layout=True)
+    left, right = fig.subfigures(1, 2, width_ratios=(1.0, 1.15))
+    ax = left.subplots()
     x = ps["x"][conv]
     ax.scatter(np.rad2deg(x[:, 2]), np.rad2deg(x[:, 1]), s=60, c=colours[lab], lw=0, alpha=0.5)
-    rng = np.random.default_rng(seed)
-    a0 = _jitter(np.rad2deg(ps["starts"][conv, 1]), rng)
-    b0 = _jitter(np.rad2deg(ps["starts"][conv, 2]), rng)
-    bx.scatter(b0, a0, s=3, c=colours[lab], lw=0, alpha=0.6)
+    _draw_basin_panels(right.subplots(2, 3, sharey=True), m, colours)
+    right.suptitle("basin fractions per start coordinate (same colours; grey: not converged)",
+                   fontsize=10)
     handles = []
     for k in range(k_all):
         a_k, b_k = np.rad2deg(cl["alpha_rad"][k]), np.rad2deg(cl["beta_rad"][k])
@@ -65,7 +115,8 @@ def plot_multistart(h5_path, out_png, *, seed: int = 0, parent: str = "/") -> Pa
         face = "none" if cl["symmetric"][k] else colours[k]
         ax.scatter([b_k], [a_k], s=190, marker=marker, facecolors=face, edgecolors="k",
                    lw=1.2, zorder=3)
-        ax.annotate(names[k], (b_k, a_k), xytext=(7, 5), textcoords="offset points", fontsize=9)
+        ax.annotate(names[k], (b_k, a_k), xytext=(7, 5), textcoords="offset points", fontsize=9,
+                    color=stability_colour(bool(cl["stable"][k])), fontweight="bold")
         stab = "stable" if cl["stable"][k] else f"{cl['n_unstable'][k]} unstable"
         sym = ", symmetric" if cl["symmetric"][k] else ""
         if k < _MAX_LEGEND:
@@ -76,11 +127,9 @@ def plot_multistart(h5_path, out_png, *, seed: int = 0, parent: str = "/") -> Pa
     ax.legend(handles=handles, loc="best", fontsize=7, title=f"{k_all} unique equilibria "
               "(star stable, X unstable, hollow symmetric)", title_fontsize=7)
     ax.set_title("converged final states, coloured by equilibrium reached", fontsize=10)
-    bx.set_title("start points (jittered) of the converged starts, same colours", fontsize=10)
-    for a in (ax, bx):
-        a.set_xlabel("β (deg)")
-        a.set_ylabel("α (deg)")
-        a.grid(alpha=0.3)
+    ax.set_xlabel("β (deg)")
+    ax.set_ylabel("α (deg)")
+    ax.grid(alpha=0.3)
     u = (at["da_deg"], at["de_deg"], at["dr_deg"])
     other = ", ".join(f"{v} {key.replace('_', ' ')}" for key, v in counts.items()
                       if key != "converged" and v)

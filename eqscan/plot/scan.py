@@ -15,6 +15,12 @@ import numpy as np  # noqa: E402
 from eqscan.io.scan_file import case_index, read_equilibria  # noqa: E402
 
 FLAG_NO_ROOT = 1
+STABLE_COLOUR, UNSTABLE_COLOUR = "tab:green", "tab:red"
+
+
+def stability_colour(stable: bool) -> str:
+    """The colour of a stable (green) or unstable (red) equilibrium's marker and label."""
+    return STABLE_COLOUR if stable else UNSTABLE_COLOUR
 
 
 def plot_fig1(h5_path, out_png, control_index: int = 0, window_deg=None) -> Path:
@@ -38,10 +44,11 @@ def plot_fig1(h5_path, out_png, control_index: int = 0, window_deg=None) -> Path
                    linestyles="dotted")
         rows = np.flatnonzero((eq["control_index"] == control_index) & (eq["root"] == r + 1))
         for i in rows:
+            colour = stability_colour(bool(eq["stable"][i]))
             ax.plot(eq["beta_deg"][i], eq["alpha_deg"][i], "o", ms=7, mfc="none",
-                    mec="tab:red" if eq["stable"][i] == 0 else "tab:green", mew=2)
+                    mec=colour, mew=2)
             ax.annotate(eq["label"][i], (eq["beta_deg"][i], eq["alpha_deg"][i]),
-                        xytext=(5, 5), textcoords="offset points", color="tab:red",
+                        xytext=(5, 5), textcoords="offset points", color=colour,
                         fontweight="bold")
         ax.set_title(f"root p{r + 1}: σ_q = 0 (solid), σ_r = 0 (dotted), Δ < 0 shaded")
         ax.set_xlabel("β (deg)")
@@ -50,7 +57,7 @@ def plot_fig1(h5_path, out_png, control_index: int = 0, window_deg=None) -> Path
             ax.set_xlim(window_deg[2], window_deg[3])
     axes[0].set_ylabel("α (deg)")
     fig.suptitle(f"Zero-gravity equilibria, u = (δa, δe, δr) = ({u[0]:g}, {u[1]:g}, {u[2]:g}) deg;"
-                 " circles: equilibria (green stable, red unstable)")
+                 " circles and labels: equilibria (green stable, red unstable)")
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=130)
