@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import h5py
+from eqscan.io.hdf5 import check_schema
 from eqscan.io.scan_file import read_equilibria
 
 
@@ -12,9 +13,10 @@ def summary(h5_path) -> str:
     h5_path = Path(h5_path)
     lines = [f"# {h5_path}"]
     with h5py.File(h5_path, "r") as f:
+        check_schema(f)
         a = dict(f.attrs)
-        for key in ("eqscan_version", "git_commit", "jax_version", "devices", "table_hash",
-                    "created_utc", "stages"):
+        for key in ("eqscan_version", "git_commit", "jax_version", "jax_devices", "devices",
+                    "table_hash", "created_utc", "stages", "Conventions", "eqscan_schema_version"):
             if key in a:
                 lines.append(f"{key}: {a[key]}")
         has_scan = "scan" in f
