@@ -187,8 +187,12 @@ def read_multistart(path_or_group) -> dict:
     attrs = dict(tree["attrs"])
     for key in ("status_counts", "timing", "settings_json"):
         attrs[key] = json.loads(attrs[key])
-    attrs["start_names"] = [str(v) for v in a["coordinate"]]
-    attrs["start_units"] = [str(v) for v in a["coordinate_units"]]
+    if "coordinate_units" in a:
+        attrs["start_names"] = [str(v) for v in a["coordinate"]]
+        attrs["start_units"] = [str(v) for v in a["coordinate_units"]]
+    else:  # schema 0: integer coordinates, names and units as attributes
+        coord = tree["array_attrs"]["coordinate"]
+        attrs["start_names"], attrs["start_units"] = coord["names"], coord["coordinate_units"]
     cc = tree["groups"].get("crosscheck")
     cross = None if cc is None else {"attrs": cc["attrs"],
                                      "equilibria": _table(cc["groups"]["equilibria"]),
