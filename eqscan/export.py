@@ -31,9 +31,13 @@ _INDEX_DIMS = ("row", "point", "equilibrium", "mode")
 
 
 def _columns(group: h5py.Group) -> Table:
-    """The 1-D datasets of ``group`` that are not its index dimension, with their units."""
+    """The 1-D datasets of ``group`` that are not its index dimension, with their units, in
+    the table's ``columns`` order when it has one, else with ``label`` first."""
+    order = [c.decode() if isinstance(c, bytes) else c for c in group.attrs.get("columns", [])]
+    names = order + sorted(set(group) - set(order), key=lambda n: (n != "label", n))
     out: Table = {}
-    for name, ds in group.items():
+    for name in names:
+        ds = group[name]
         if not isinstance(ds, h5py.Dataset) or ds.ndim != 1 or name in _INDEX_DIMS:
             continue
         values = ds.asstr()[()] if h5py.check_string_dtype(ds.dtype) else ds[()]
@@ -55,14 +59,9 @@ def _stack(parts: list[tuple[str, str, Table]]) -> Table:
     return out
 
 
-def _multistart_parents(f: h5py.File) -> list[str]:
-    if "multistart" in f:
-        return ["/"]
-    return [f"/cases/{k}" for k in sorted(f["cases"])] if "cases" in f else []
-
-
 def tables(h5_path: str | os.PathLike) -> dict[str, Table]:
     """The four tables of the module docstring (absent stages give no table)."""
+    from eqscan.plot.all import multistart_groups
     out: dict[str, Table] = {}
     with h5py.File(h5_path, "r") as f:
         check_schema(f)
@@ -74,7 +73,7 @@ def tables(h5_path: str | os.PathLike) -> dict[str, Table]:
             out["special_points"] = _stack([("branch", k, _columns(br[k]["special_points"]))
                                             for k in br if "special_points" in br[k]])
         parts = [("group", p, _columns(f[p]["multistart/clusters"]))
-                 for p in _multistart_parents(f)]
+                 for p in multistart_groups(f)]
         if parts:
             out["clusters"] = _stack(parts)
     return {k: v for k, v in out.items() if v}
