@@ -212,3 +212,20 @@ def test_basin_fractions_count_every_start_once():
     v = rng.uniform(size=1000)
     c, f = basin_fractions(v, rng.integers(-1, 3, 1000), k_all=3, max_bins=8)
     assert c.size == 8 and np.allclose(f.sum(axis=1), 1.0)
+
+
+def test_umask_is_found_without_proc(tmp_path, monkeypatch):
+    """Where /proc/self/status cannot be read the umask is read back with os.umask."""
+    import builtins
+
+    from eqscan.io import hdf5
+    real_open = builtins.open
+
+    def no_proc(path, *a, **k):
+        if str(path).startswith("/proc/"):
+            raise OSError("no /proc here")
+        return real_open(path, *a, **k)
+    monkeypatch.setattr(builtins, "open", no_proc)
+    with umask(0o027):
+        assert hdf5._umask_mode() == 0o640
+        assert os.umask(0o027) == 0o027          # left as it was

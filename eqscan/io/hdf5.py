@@ -47,9 +47,17 @@ def _fsync_dir(directory: Path) -> None:
 
 
 def _umask_mode(mode: int = 0o666) -> int:
-    """``mode`` less the process umask: what ``open(..., "w")`` would have given the file."""
-    umask = os.umask(0)
-    os.umask(umask)
+    """``mode`` less the process umask: what ``open(..., "w")`` would have given the file.
+
+    The umask is read from /proc/self/status where there is one (Linux), since setting it
+    to read it back would briefly change it for every thread.
+    """
+    try:
+        with open("/proc/self/status") as fh:
+            umask = next(int(line.split()[1], 8) for line in fh if line.startswith("Umask:"))
+    except (OSError, StopIteration, ValueError, IndexError):
+        umask = os.umask(0o022)
+        os.umask(umask)
     return mode & ~umask
 
 
