@@ -9,6 +9,8 @@ drawn from the file alone.
 from __future__ import annotations
 
 import dataclasses
+import logging
+import time
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +69,7 @@ def load_aero(settings: AeroSettings):
 
 
 _AERO_CACHE: dict[tuple, tuple] = {}
+log = logging.getLogger(__name__)
 
 
 def _aero_for(config: StudyConfig, cache: dict):
@@ -240,7 +243,14 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
     table_hashes = sorted({_aero_for(c.config, aero_cache)[0].sha256 for c in cases})
     store = ChunkStore(partial_path(out_path), config=config_to_toml(config)
                        + repr(list(sweeps)) + repr(table_hashes))
+    t0 = time.perf_counter()
+    log.info("%s: stages %s, %d sweep point(s), resume=%s", out_path, ",".join(stages),
+             len(cases), resume)
+    log.debug("resolved configuration:\n%s", config_to_toml(config))
     scan = run_scan_stage(cases, store, resume, quiet, aero_cache) if "scan" in stages else None
+    if scan is not None:
+        log.info("scan: %d equilibria (%.1f s)", len(scan["equilibria"]["root"]),
+                 time.perf_counter() - t0)
     branches = None
     if "continuation" in stages:
         if scan is not None:
@@ -252,6 +262,7 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
             raise FileNotFoundError("the continuation needs zero-gravity seeds: run the scan "
                                     "stage too, or pass --seeds SCAN.h5")
         branches = run_continuation_stage(cases, controls, eq, quiet, aero_cache)
+        log.info("continuation: %d branches (%.1f s)", len(branches), time.perf_counter() - t0)
     multistart = None
     if "multistart" in stages:
         reference = branches
@@ -259,6 +270,7 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
             with reading(branches_file):
                 reference = branches_from_file(branches_file)
         multistart = run_multistart_stage(cases, reference, store, resume, quiet, aero_cache)
+        log.info("multistart: %d case(s) (%.1f s)", len(multistart), time.perf_counter() - t0)
     tables, _ = _aero_for(config, aero_cache)
     try:
         with deferred_interrupts() as pending:
@@ -268,6 +280,7 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
         raise OutputError(f"{out_path}: writing the result failed ({exc}); the finished "
                           f"chunks are kept, free space and rerun with --resume") from None
     store.remove()
+    log.info("wrote %s (%.1f s)", out_path, time.perf_counter() - t0)
     return out_path
 
 

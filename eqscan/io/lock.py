@@ -47,6 +47,9 @@ def check_output_target(out_path: Path, overwrite: bool) -> None:
     except OSError as exc:
         raise OutputError(f"{out_path.parent}: cannot create the output directory "
                           f"({exc.strerror})") from None
+    if not os.access(out_path.parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{out_path.parent}: cannot write in the output directory "
+                          f"(permission denied)")
 
 
 def _holder() -> dict:
