@@ -294,9 +294,18 @@ def _checked_scale(x_scale, n: int) -> np.ndarray:
     return scale
 
 
+def _scaled_direction(tangent, x_scale: np.ndarray) -> np.ndarray:
+    """Unit vector of ``tangent`` (units of ``(x, lam)``) in the scaled space ``(x / x_scale, lam)``."""
+    t = np.asarray(tangent, dtype=float).reshape(-1)
+    if t.shape != (x_scale.size + 1,) or not np.all(np.isfinite(t)) or not np.any(t):
+        raise ValueError(f"tangent0 = {tangent!r}: expected {x_scale.size + 1} finite numbers, not all 0")
+    t = t / np.append(x_scale, 1.0)
+    return t / np.linalg.norm(t)
+
+
 def continue_branch(f: Callable, x0, lam0: float, settings: ContinuationSettings, *,
                     args: tuple = (), eig_fn: Callable | None = None,
-                    stop_fn: Callable | None = None, x_scale=None) -> Branch:
+                    stop_fn: Callable | None = None, x_scale=None, tangent0=None) -> Branch:
     """Continue the equilibria ``f(x, lam, *args) = 0`` from ``(x0, lam0)`` by pseudo-arclength.
 
     ``x0`` (n,) is first corrected by Newton at fixed ``lam0``; if that fails the branch is
@@ -308,14 +317,24 @@ def continue_branch(f: Callable, x0, lam0: float, settings: ContinuationSettings
     :mod:`eqscan.continuation.special`). ``eig_fn(x, lam, *args)`` (m,) replaces the default
     ``eigvals(df/dx)`` for stability; ``x_scale`` (n,) weights the arclength norm,
     ``||(dx / x_scale, dlam)||_2``. ``f`` and ``eig_fn`` are static to the compiled kernel.
+
+    ``tangent0`` (n + 1,), in the units of ``(x, lam)``, replaces ``direction``: the start is
+    then corrected on the hyperplane through ``(x0, lam0)`` normal to it (not at fixed lam),
+    and the branch leaves along it. This starts a branch anywhere, e.g. a switched branch
+    next to a branch point where it is tangent to ``lam = const``.
     """
     x0, lam0 = np.asarray(x0, dtype=float).reshape(-1), float(lam0)
     if not settings.lam_min <= lam0 <= settings.lam_max:
         raise ValueError(f"lam0 = {lam0!r}: outside [lam_min, lam_max] = "
                          f"[{settings.lam_min!r}, {settings.lam_max!r}]")
     solver = _Solver(f, eig_fn, _checked_scale(x_scale, x0.size), args, settings)
-    t_ref = np.append(np.zeros(x0.size), float(settings.direction))
-    start = solver.at_lam(np.append(x0 / solver.x_scale, lam0), lam0, t_ref)
+    z0 = np.append(x0 / solver.x_scale, lam0)
+    if tangent0 is None:
+        t_ref = np.append(np.zeros(x0.size), float(settings.direction))
+        start = solver.at_lam(z0, lam0, t_ref)
+    else:
+        t_ref = _scaled_direction(tangent0, solver.x_scale)
+        start = solver._solve(z0, t_ref, t_ref @ z0, False, t_ref, 1)
     track, m = _Track(), start.eigenvalues.shape[0]
     if start.status != StepStatus.OK or not np.all(np.isfinite(start.eigenvalues)):
         why = (STEP_STATUS_MEANING[int(start.status)] if start.status != StepStatus.OK

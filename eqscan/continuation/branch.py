@@ -31,7 +31,7 @@ class StepStatus(enum.IntEnum):
 STEP_STATUS_MEANING: dict[int, str] = {
     StepStatus.OK: "accepted at the first try",
     StepStatus.STEP_REDUCED: "accepted after reducing the step",
-    StepStatus.START: "start point, corrected at fixed lam",
+    StepStatus.START: "start point, corrected at fixed lam (or normal to tangent0)",
     StepStatus.BOUND: "end point put on a lam bound, corrected at fixed lam",
     StepStatus.CORRECTOR_MAX_ITER: "corrector did not converge within newton_max_iter",
     StepStatus.CORRECTOR_NONFINITE: "corrector met a non-finite residual, Jacobian or tangent",
@@ -64,7 +64,7 @@ END_STATUS_MEANING: dict[int, str] = {
 }
 
 #: Special points between points ``index`` and ``index + 1``; the others lie on point ``index``.
-INTERVAL_KINDS = ("fold", "hopf", "branch_point")
+INTERVAL_KINDS = ("fold", "hopf", "branch_point", "user")
 
 
 @dataclass(frozen=True)

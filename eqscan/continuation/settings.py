@@ -46,6 +46,11 @@ class ContinuationSettings:
     locate_max_iter: int = setting(60, lo=1, hi=1000, doc="most corrector solves to locate one point")
     unstable_tol: float = setting(1e-9, lo=0.0, hi=1e3, doc="Re(eig) > this counts as unstable")
     imag_tol: float = setting(1e-8, lo=0.0, hi=1e3, doc="|Im(eig)| > this counts as complex")
+    user_lam: tuple[float, ...] = setting((), doc="user values of lam located on the branch (AUTO's UZ)")
+    hopf_l1: bool = setting(False, doc="first Lyapunov coefficient l1 of x' = f(x, lam) at each located "
+                                       "Hopf point (third derivatives by autodiff)")
+    switch_ds: float = setting(0.02, lo=1e-8, hi=1e3,
+                               doc="distance from a branch point to the first point of a switched branch")
 
     def __post_init__(self) -> None:
         check_settings(self, "continuation.")

@@ -9,13 +9,18 @@ is parametrised by ``s``: ``z(s)`` solves ``f(z) = 0, t_a . (z - z_a) = s``. Tes
   real eigenvalue of ``f_x`` through 0 (Allgower & Georg 1990, sec. 2.1; Kuznetsov 2004, sec. 10.2).
 * Hopf: ``psi(s) = Re mu(s)`` for an eigenvalue with ``Im mu > imag_tol`` whose real part
   crosses ``unstable_tol`` between ``a`` and ``b`` (its conjugate crosses with it, so the
-  number of unstable eigenvalues changes by 2); the root is ``Re mu = 0``, ``omega = Im mu``.
+  number of unstable eigenvalues changes by 2); the root is ``Re mu = 0``, ``omega = Im mu``;
+  with ``hopf_l1`` also the first Lyapunov coefficient ``l1`` of ``x' = f(x, lam)``
+  (:func:`eqscan.continuation.lyapunov.first_lyapunov`; meaningful when the eigenvalues are
+  those of ``f_x``).
 * branch point: ``psi(s) = Re mu(s)`` for a real eigenvalue crossing while ``dlam/ds`` keeps its
   sign; with ``eig_fn`` = eigenvalues of ``f_x`` the branch is then singular there. The
   corrector may hop between the crossing branches near it, so the root of ``psi`` is only an
   estimate, refined by Newton on the extended system of Moore (1980)
   ``G(z) + beta phi = 0, G_z(z)^T phi = 0, phi . phi_0 = 1`` (regular at a simple branch point,
   where ``beta = 0`` and ``phi`` spans the left null space of ``G_z``).
+* user point (AUTO's UZ): ``psi(s) = lam(s) - lam_user`` for each value of ``user_lam``; the
+  located point is then corrected at exactly ``lam = lam_user``.
 
 Eigenvalues of ``a`` and ``b`` are paired by minimum total distance (Hungarian assignment);
 inside the interval the crossing eigenvalue is the one nearest to the linear interpolation
@@ -35,6 +40,7 @@ from scipy.optimize import linear_sum_assignment
 
 import eqscan  # noqa: F401  (float64)
 from eqscan.continuation.branch import SpecialPoint, StepStatus
+from eqscan.continuation.lyapunov import first_lyapunov
 
 
 def find_root(fun: Callable, lo: tuple, hi: tuple, tol: float, max_iter: int):
@@ -121,6 +127,10 @@ def _locate_crossing(pair, solve_at, a, b, ds, settings):
 def _locate_hopf(solver, pair, solve_at, a, b, ds, index) -> SpecialPoint:
     s, pt, ok, mu = _locate_crossing(pair, solve_at, a, b, ds, solver.settings)
     detail = {"omega": float(abs(mu.imag)), "re": float(mu.real)}
+    if solver.settings.hopf_l1:
+        l1, _ = first_lyapunov(solver.f, pt.z[:-1] * solver.x_scale, pt.z[-1], solver.args,
+                               abs(mu.imag))
+        detail["l1"] = float(l1)
     return _special("hopf", index, s, pt, ok, solver.x_scale, detail)
 
 
@@ -157,18 +167,41 @@ def _branch_point_newton(f, z0, x_scale, args, tol, max_iter):
     return w[:n + 1], w[-1], jnp.max(jnp.abs(r)), jnp.max(jnp.abs(g(w[:n + 1])))
 
 
+def branch_point_guess(pt, a, b, s: float, ds: float) -> np.ndarray:
+    """``pt.z`` if finite, else the chord point at ``s`` between ``a`` and ``b`` (scaled space).
+
+    The estimate can land exactly on the branch point, where the corrector's matrix
+    ``[G_z; t^T]`` is singular and its solve not finite; Moore's system needs only a nearby start.
+    """
+    if np.all(np.isfinite(pt.z)):
+        return pt.z
+    return a.z + (s / ds) * (b.z - a.z) if ds else a.z
+
+
 def _locate_branch_point(solver, pair, solve_at, a, b, ds, index) -> SpecialPoint:
     """Estimate on the interval, then refine on the extended system; keep it if it stays near."""
     s_cfg = solver.settings
     s, pt, ok, mu = _locate_crossing(pair, solve_at, a, b, ds, s_cfg)
+    z0 = branch_point_guess(pt, a, b, s, ds)
     z, beta, sys_res, f_res = jax.device_get(_branch_point_newton(
-        solver.f, pt.z, solver.x_scale, solver.args, s_cfg.newton_tol, s_cfg.newton_max_iter))
-    if sys_res <= s_cfg.newton_tol and np.linalg.norm(z - pt.z) <= ds:
+        solver.f, z0, solver.x_scale, solver.args, s_cfg.newton_tol, s_cfg.newton_max_iter))
+    if sys_res <= s_cfg.newton_tol and np.linalg.norm(z - z0) <= ds:
         return SpecialPoint("branch_point", index, float(z[-1]), z[:-1] * solver.x_scale,
                             "located", float(f_res),
                             {"s": float(a.tangent @ (z - a.z)), "beta": float(beta)})
     return _special("branch_point", index, s, pt, False, solver.x_scale,
                     {"eigenvalue": float(mu.real)})
+
+
+def _locate_user(solver, lam_user, solve_at, a, b, ds, index) -> SpecialPoint:
+    """The point at ``lam = lam_user`` between ``a`` and ``b``, corrected at exactly that lam."""
+    def gap(s):
+        pt = solve_at(s)
+        return pt.z[-1] - lam_user, pt
+    s, near, ok = find_root(gap, (0.0, a.z[-1] - lam_user, a), (ds, b.z[-1] - lam_user, b),
+                            solver.settings.locate_tol, solver.settings.locate_max_iter)
+    on = solver.at_lam(near.z, lam_user, a.tangent)
+    return _special("user", index, s, on, ok, solver.x_scale, {"target": float(lam_user)})
 
 
 def scan_interval(solver, a, b, ds: float, index: int) -> list[SpecialPoint]:
@@ -191,4 +224,6 @@ def scan_interval(solver, a, b, ds: float, index: int) -> list[SpecialPoint]:
         # the real eigenvalue through 0 at a fold is the fold itself
         found += [_locate_branch_point(solver, p, solve_at, a, b, ds, index)
                   for p in real_pairs[int(turned):]]
+    found += [_locate_user(solver, lam, solve_at, a, b, ds, index) for lam in cfg.user_lam
+              if (a.z[-1] - lam) * (b.z[-1] - lam) < 0 or b.z[-1] == lam]
     return sorted(found, key=lambda p: p.detail["s"])
