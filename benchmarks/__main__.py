@@ -35,7 +35,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="seconds per case; a size predicted to exceed it is skipped "
                         "(default 200, quick 20)")
     p.add_argument("--sections", default="scan,multistart,continuation",
-                   help="comma-separated subset of scan, multistart, continuation")
+                   help="comma-separated subset of scan, multistart, continuation, "
+                        "bifurcation (opt-in: generic diagram and fold curve)")
     return p
 
 
@@ -77,6 +78,9 @@ def run(args) -> dict:
         res["continuation"] = solve_bench.bench_continuation(aero, aircraft, tables,
                                                              quick=args.quick, log=_log)
         memory["max_rss_mb_after_continuation"] = machine.max_rss_mb()
+    if "bifurcation" in sections:
+        from benchmarks import bifurcation_bench
+        res["bifurcation"] = bifurcation_bench.run(quick=args.quick, log=_log)
     memory["max_rss_mb"] = machine.max_rss_mb()
     memory["device_peak_bytes"] = machine.device_peak_bytes()
     res["memory"] = memory
@@ -200,6 +204,10 @@ def table(res: dict) -> str:
                      f"{c['min_s']:.3f} s ({_fmt(c['points_per_s'])} pts/s) | SciPy root "
                      f"{sp['branch_s_extrapolated']:.3f} s ({_fmt(sp['points_per_s'])} pts/s) | "
                      f"{_fmt(c['speedup_vs_scipy'])}× |")
+    for key, r in res.get("bifurcation", {}).items():
+        lines.append(f"| {key.replace('_', ' ')}: {r['problem']} (compile {r['compile_s']:.1f} s) | "
+                     f"{r['n_points']} points | {r['min_s']:.3f} s ({_fmt(r['points_per_s'])} pts/s) "
+                     f"| — | — |")
     return "\n".join(lines)
 
 

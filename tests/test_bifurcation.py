@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from eqscan.continuation import (ContinuationSettings, auto_type, bifurcation_diagram,
+from eqscan.continuation import (ContinuationSettings, EndStatus, auto_type, bifurcation_diagram,
                                  continue_branch, continue_fold, continue_hopf, first_lyapunov)
 
 
@@ -203,17 +203,22 @@ def test_fold_curve_is_exact_and_cusp_located(cusp_curve):
     assert np.max(np.abs(cp.x)) <= 1e-8
 
 
-def test_fold_curve_from_the_other_end_and_other_steps_gives_same_cusp(cusp_curve):
+def test_fold_curve_from_the_other_end_and_other_steps_gives_same_curve(cusp_curve):
+    c = cusp_curve
+    assert c.p[0, 1] == c.p[-1, 1] == 4.0                       # both ends on the p2 bound
     s = dataclasses.replace(SET_CURVE, ds=0.02, ds_max=0.07, direction=-1)
-    other = continue_fold(cusp, *_cusp_start(-1.1), s)
-    cp_a, = cusp_curve.special_of("cusp")
-    cp_b, = other.special_of("cusp")
+    back = continue_fold(cusp, c.x[-1], c.p[-1], s, both_ways=False)
+    assert back.branch.end_status == EndStatus.LAM_MAX and back.p[-1, 1] == 4.0   # the other end
+    np.testing.assert_allclose(back.x[-1], c.x[0], atol=1e-9)
+    np.testing.assert_allclose(back.p[-1], c.p[0], atol=1e-9)
+    cp_a, = c.special_of("cusp")
+    cp_b, = back.special_of("cusp")
     assert abs(cp_a.detail["p1"] - cp_b.detail["p1"]) <= 1e-10
     assert abs(cp_a.detail["p2"] - cp_b.detail["p2"]) <= 1e-10
-    # same curve: every point of one lies on the other (p1 as a function of p2 on each side)
-    for c in (cusp_curve, other):
-        y1 = (c.x @ np.asarray(_R2).T)[:, 0]
-        np.testing.assert_allclose(c.p[:, 0], -2 * np.sign(y1) * (c.p[:, 1] / 3) ** 1.5, atol=1e-9)
+    # the same curve: every point of the backward run lies on p1 = -2 sign(y1) (p2 / 3)^(3/2)
+    y1 = (back.x @ np.asarray(_R2).T)[:, 0]
+    np.testing.assert_allclose(back.p[:, 0], -2 * np.sign(y1) * (back.p[:, 1] / 3) ** 1.5, atol=1e-9)
+    assert len(back) > len(c)                                   # smaller steps, more points
 
 
 def bt(x, p):
@@ -286,6 +291,9 @@ def test_generalized_hopf_where_l1_vanishes():
     gh, = hopf.special_of("generalized_hopf")
     assert gh.status == "located" and abs(gh.detail["p2"]) <= 1e-8 and abs(gh.detail["l1"]) <= 1e-8
     assert [q.kind for q in hopf.special] == ["bound", "generalized_hopf", "bound"]
+    other = continue_hopf(bautin, np.zeros(3), (0.0, 0.4), dataclasses.replace(s, ds=0.01, ds_max=0.03))
+    gh_other, = other.special_of("generalized_hopf")                  # other start, other steps
+    assert abs(gh_other.detail["p2"] - gh.detail["p2"]) <= 1e-10
 
 
 def test_branch_point_of_a_fold_curve():
