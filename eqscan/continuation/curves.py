@@ -153,15 +153,16 @@ def _fold_tests_one(system, X, p2, border, args):
             "cusp": w @ multilinear(g, x, v, v).real / (wn * vn ** 2)}
 
 
-def _pair_sums_test(ev: np.ndarray) -> tuple[float, bool]:
-    """``prod_{i<j}(mu_i + mu_j)`` without the eigenvalue nearest 0; is its near-zero pair complex?"""
+def _pair_sums_test(ev: np.ndarray, imag_tol: float = 0.0) -> tuple[float, bool]:
+    """``prod_{i<j}(mu_i + mu_j)`` without the eigenvalue nearest 0; is the pair whose sum is
+    nearest 0 complex (``|Im| > imag_tol``)?"""
     rest = np.delete(ev, np.argmin(np.abs(ev)))
     i, j = np.triu_indices(rest.size, 1)
     sums = rest[i] + rest[j]
     if not sums.size:
         return 1.0, False
     k = np.argmin(np.abs(sums))
-    return float(np.prod(sums).real), bool(abs(rest[i[k]].imag) > 0)
+    return float(np.prod(sums).real), bool(abs(rest[i[k]].imag) > imag_tol)
 
 
 def _rest_product_test(ev: np.ndarray, kappa: float) -> float:
@@ -271,7 +272,8 @@ def _locate(prob, solver, pts, tests, i, name) -> SpecialPoint | None:
     ok = ok and int(pt.status) == StepStatus.OK
     if name == "branch_point":
         return _refine_branch_point(prob, pt, a, b, s, ds, i)
-    if name == "zero_hopf" and prob.kind == "fold" and not _pair_sums_test(pt.eigenvalues)[1]:
+    if name == "zero_hopf" and prob.kind == "fold" and not _pair_sums_test(
+            pt.eigenvalues, prob.settings.imag_tol)[1]:
         return None          # a real pair +-mu: neutral saddle, not a zero-Hopf point
     return _point(prob, name, i, pt.z, s, ok, pt.residual)
 
