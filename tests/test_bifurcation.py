@@ -271,6 +271,16 @@ def test_zero_hopf_on_fold_and_hopf_curves():
     assert zh.status == "located" and abs(zh.detail["p2"]) <= 1e-8 and abs(zh.x[0]) <= 1e-8
 
 
+def test_neutral_saddle_on_a_fold_curve_is_not_zero_hopf():
+    """xi' = p1 + xi^2, u' = p2 u, w' = w: on the fold curve p1 = 0 the real pair (p2, 1) sums
+    to 0 at p2 = -1, a neutral saddle: the zero-Hopf test changes sign there, no ZH is reported."""
+    def saddle(x, p):
+        return jnp.stack([p[0] + x[0] ** 2, p[1] * x[1], x[2]])
+    c = continue_fold(saddle, np.zeros(3), (0.0, -0.5), dataclasses.replace(SET_BT, lam_min=-1.5))
+    z = c.tests["zero_hopf"]
+    assert np.any(np.sign(z[:-1]) * np.sign(z[1:]) < 0) and not c.special_of("zero_hopf")
+
+
 R3B = _rotation(3, 7)
 
 

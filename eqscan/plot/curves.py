@@ -28,11 +28,16 @@ CURVE_COLOR = {"fold": "tab:red", "hopf": "tab:blue"}
 
 
 def _mark(ax, xs, ys, types, labels) -> None:
+    """Markers by type; one annotation per place and type ("BP 2,6" for points that coincide)."""
+    places: dict[tuple, list] = {}
     for x, y, ty, lab in zip(xs, ys, types, labels):
         if ty == "EP":
             continue
         ax.plot(x, y, linestyle="none", markersize=7, **TYPE_STYLE[ty])
-        ax.annotate(f"{ty} {lab}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+        places.setdefault((ty, float(np.round(x, 6)), float(np.round(y, 6))), []).append(str(lab))
+    for (ty, x, y), labs in places.items():
+        ax.annotate(f"{ty} {','.join(labs)}", (x, y), textcoords="offset points", xytext=(4, 4),
+                    fontsize=7)
 
 
 def _stretches(mask: np.ndarray):
@@ -82,6 +87,7 @@ def plot_diagram(path: str | Path, name: str, state: str, out_png: str | Path, *
     if state not in d["attrs"]["state_names"]:
         raise ValueError(f"state {state!r}: the diagram has {d['attrs']['state_names']}")
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    marks = []
     for k, b in d["branches"].items():
         lam, y, stable = b["columns"][pname], b["columns"][state], b["columns"]["stable"].astype(bool)
         color = plt.get_cmap("tab10").colors[k % 10]
@@ -90,7 +96,9 @@ def plot_diagram(path: str | Path, name: str, state: str, out_png: str | Path, *
         ax.plot(np.where(_stretches(~stable), lam, np.nan), np.where(_stretches(~stable), y, np.nan),
                 "--", color=color)
         sp = b["special"]
-        _mark(ax, sp[pname], sp[state], sp["type"], sp["label"])
+        marks += list(zip(sp[pname], sp[state], sp["type"], sp["label"]))
+    if marks:
+        _mark(ax, *zip(*marks))
     ax.set_xlabel(pname)
     ax.set_ylabel(state)
     ax.legend(fontsize=8)
