@@ -152,7 +152,8 @@ class _Sites:
         j = next((j for j, zj in enumerate(self.z) if np.linalg.norm(zj - z) <= self.tol), None)
         if j is not None:
             return j
-        self.z.append(z), self.tangents.append([]), self.hits.append([]), self.level.append(level)
+        for column, value in ((self.z, z), (self.tangents, []), (self.hits, []), (self.level, level)):
+            column.append(value)
         for k, (points, tangents, lev) in enumerate(self.paths):
             self._pass(len(self.z) - 1, k, points, tangents, lev)
         return len(self.z) - 1
@@ -244,6 +245,7 @@ def _switch_at(f, j, sites, settings, kw, scale, branches, parent, site_of, leve
         child = (plus if minus is None else
                  join_branches(minus.reversed(), plus, scale, shared=False, middle=middle))
         sites.tangents[j].append(t)
-        branches.append(child), parent.append(k0), site_of.append(j), level.append(lev)
+        for column, value in ((branches, child), (parent, k0), (site_of, j), (level, lev)):
+            column.append(value)
         sites.register(len(branches) - 1, child, lev, scale)
     return failures
