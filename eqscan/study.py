@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eqscan._settings import settings_to_dict
 from eqscan.config.loader import build_config, config_to_toml, sweep_points
 from eqscan.config.schema import AeroSettings, StudyConfig
 from eqscan.io.checkpoint import ChunkStore, partial_path, run_chunks
@@ -21,8 +22,9 @@ from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
 from eqscan.io.branches import write_branches
 from eqscan.io.multistart_file import write_multistart
-from eqscan.multistart.crosscheck import branches_from_file, crosscheck
-from eqscan.multistart.run import aircraft_system, refiner, run_multistart
+from eqscan.io.branches import read_branches
+from eqscan.multistart.crosscheck import crosscheck
+from eqscan.multistart.run import aircraft_system, multistart_job, refiner
 from eqscan.io.scan_file import equilibrium_labels, read_seeds, write_scan
 from eqscan.model.aero import build_aero
 from eqscan.model.tables import load_tables
@@ -158,13 +160,13 @@ def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkS
         _, aero = _aero_for(config, aero_cache)
         for k, u in enumerate(config.controls.vectors()):
             index = n * len(config.controls.vectors()) + k
-            s = config.multistart
-            n_chunks = -(-s.n_starts // s.chunk_size)
-            prog = Progress(n_chunks, f"multistart case {index}" if several else "multistart",
+            job = multistart_job(aero, config.aircraft, u, config.multistart)
+            prog = Progress(job.n_blocks, f"multistart case {index}" if several else "multistart",
                             quiet=quiet, unit="chunks")
-            result = run_multistart(aero, config.aircraft, u, s, progress=prog,
-                                    chunk_store=store, resume=resume, stage=f"multistart{index:04d}")
+            blocks = run_chunks(f"multistart{index:04d}", job.n_blocks, job.compute_block, store,
+                                resume, prog)
             prog.close()
+            result = job.finish(blocks)
             out.append((index, result, _crosscheck(result, branches, index, several,
                                                    aero, config, u)))
     return out
@@ -183,6 +185,12 @@ def _crosscheck(result, branches, index, prefixed, aero, config, u):
     system = aircraft_system(aero, config.aircraft, u, config.multistart)
     return crosscheck(result["clusters"]["x"], mine, result["thrust_N"],
                       result["reference_speed_mps"], refine=refiner(system, config.multistart))
+
+
+def branches_from_file(path) -> dict:
+    """``{label: columns}`` of ``/continuation/branches`` in an HDF5 file (any writer of
+    that layout, see :mod:`eqscan.io.branches`), for the multistart's cross-check."""
+    return {label: b["columns"] for label, b in read_branches(path).items()}
 
 
 def _problem_for(config: StudyConfig, aero_cache: dict):
@@ -231,7 +239,7 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
     tables, _ = _aero_for(config, aero_cache)
     with atomic_h5(out_path, overwrite=overwrite) as f:
         write_provenance(f, provenance(tables.sha256))
-        write_config(f, config)
+        write_config(f, config_to_toml(config), settings_to_dict(config))
         f.attrs["stages"] = ",".join(stages)
         f.attrs["sweeps"] = repr([(k, list(v)) for k, v in sweeps])
         if scan is not None:

@@ -11,6 +11,7 @@ from eqscan.io import (CheckpointError, ChunkStore, atomic_h5, flag_meanings, ma
                        run_chunks, set_attrs, write_array, write_config, write_json_attr,
                        write_mask, write_provenance, write_table)
 from eqscan.progress import Progress
+from eqscan.config import config_to_toml
 
 
 def _leftovers(directory):
@@ -156,7 +157,7 @@ def test_read_group_roundtrips_arrays_attrs_and_config(tmp_path):
         set_attrs(h5, {"title": "grid scan", "n": 3, "ok": True, "missing": None,
                        "axes": ["a", "b"], "meta": {"k": 1}})
         write_json_attr(h5, "extra", {"a": [1, 2]})
-        write_config(h5, cfg)
+        write_config(h5, config_to_toml(cfg), cfg)
     data = read_group(path)
     assert data["attrs"]["title"] == "grid scan" and data["attrs"]["n"] == 3
     assert data["attrs"]["ok"] == 1 and data["attrs"]["missing"] == "none"

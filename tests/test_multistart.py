@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 
 from eqscan._settings import ConfigError
-from eqscan.io.checkpoint import ChunkStore
+from eqscan.io.checkpoint import ChunkStore, run_chunks
 from eqscan.io.multistart_file import read_multistart, save_multistart
 from eqscan.model import eom, eom_si
 from eqscan.multistart import crosscheck as xc
 from eqscan.multistart import equilibrium as eq
-from eqscan.multistart.run import (MultistartSettings, System, aircraft_system, refiner,
-                                   run_core, run_multistart, vmapped_loop_cost)
+from eqscan.multistart.run import (MultistartJob, MultistartSettings, System, aircraft_system,
+                                   refiner, run_core, run_multistart, vmapped_loop_cost)
 from eqscan.multistart.starts import MultistartGrid, grid_starts
 from eqscan.plot.multistart import plot_multistart
 from eqscan.solve.batched import BatchSettings
@@ -97,11 +97,19 @@ def test_second_run_is_identical(manufactured_runs):
 
 
 def test_resumed_run_from_chunk_store_matches(manufactured_runs, tmp_path):
+    """The orchestrator's checkpointing of a job's blocks (as eqscan.study does it): a
+    resumed run loads every block and recomputes none, with the same result."""
     one = manufactured_runs[0]
     s = _settings(50)
     store = ChunkStore(tmp_path / "ck", config="manufactured")
-    run_core(_system(), MANUFACTURED_STARTS, s, chunk_store=store)
-    resumed = run_core(_system(), MANUFACTURED_STARTS, s, chunk_store=store, resume=True)
+    job = MultistartJob(_system(), MANUFACTURED_STARTS, s)
+    run_chunks("multistart", job.n_blocks, job.compute_block, store, resume=False)
+    again = MultistartJob(_system(), MANUFACTURED_STARTS, s)
+    computed = []
+    blocks = run_chunks("multistart", again.n_blocks,
+                        lambda i: computed.append(i) or again.compute_block(i), store, resume=True)
+    resumed = again.finish(blocks)
+    assert computed == [] and len(blocks) == again.n_blocks > 1
     for key in ("x", "status", "cluster"):
         np.testing.assert_array_equal(one["per_start"][key], resumed["per_start"][key])
 

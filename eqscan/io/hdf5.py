@@ -109,17 +109,16 @@ def read_json_attr(obj: h5py.HLObject, name: str) -> Any:
     return json.loads(_decode_attr(obj.attrs[name]))
 
 
-def write_config(root: h5py.Group, config: Any) -> None:
+def write_config(root: h5py.Group, config_toml: str, config_tree: Mapping) -> None:
     """Store the resolved configuration on ``root`` as ``config_toml`` and ``config_json``.
 
-    ``config`` is a settings dataclass or a nested dict. ``config_toml`` can be saved to a
-    file and loaded again with :func:`eqscan.config.load_config`.
+    The caller serialises (``eqscan.config.config_to_toml`` and
+    ``eqscan._settings.settings_to_dict``), so this layer knows no configuration schema;
+    ``config_toml`` can be saved to a file and loaded again with
+    :func:`eqscan.config.load_config`.
     """
-    from eqscan._settings import settings_to_dict
-    from eqscan.config.loader import config_to_toml
-    tree = config if isinstance(config, Mapping) else settings_to_dict(config)
-    root.attrs["config_toml"] = config_to_toml(config)
-    write_json_attr(root, "config_json", tree)
+    root.attrs["config_toml"] = config_toml
+    write_json_attr(root, "config_json", dict(config_tree))
 
 
 def read_config(path_or_group: str | os.PathLike | h5py.Group) -> dict:

@@ -41,7 +41,6 @@ from eqscan._settings import settings_to_dict
 from eqscan.io.hdf5 import (atomic_h5, flag_meanings, make_dimension, read_group, set_attrs,
                             write_array, write_json_attr, write_mask, write_table)
 from eqscan.io.provenance import provenance, write_provenance
-from eqscan.multistart.equilibrium import START_UNITS, UNKNOWN_NAMES, UNKNOWN_UNITS
 from eqscan.solve.status import STATUS_MEANINGS
 
 GROUP = "multistart"
@@ -53,11 +52,20 @@ _SI = (("V_mps", "m/s", "flight speed"), ("p_radps", "rad/s", "roll rate"),
 _FLAG01 = {0: "false", 1: "true"}
 
 
-def _unknown_columns(x) -> dict:
-    return {n: (x[:, j], u, _LONG[n]) for j, (n, u) in enumerate(zip(UNKNOWN_NAMES, UNKNOWN_UNITS))}
+def _unknowns(result: dict) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Names and units of the unknowns, as the solved system declares them."""
+    n = np.shape(result["per_start"]["x"])[1]
+    names = tuple(result.get("unknown_names") or (f"x{j}" for j in range(n)))
+    units = tuple(result.get("unknown_units") or ("1",) * n)
+    return names, units
 
 
-def _write_clusters(g: h5py.Group, c: dict) -> None:
+def _unknown_columns(x, names, units) -> dict:
+    x = np.asarray(x).reshape(-1, len(names))
+    return {n: (x[:, j], u, _LONG.get(n, n)) for j, (n, u) in enumerate(zip(names, units))}
+
+
+def _write_clusters(g: h5py.Group, c: dict, names, units) -> None:
     k = len(c["count"])
     cols = {"cluster": (np.arange(k, dtype=np.int64), "1", "unique equilibrium index"),
             "count": (c["count"], "1", "basin count: starts converged to it"),
@@ -68,7 +76,7 @@ def _write_clusters(g: h5py.Group, c: dict) -> None:
             "residual": (c["residual"], "1", "max |weighted residual|"),
             "residual_rhs": (c["residual_rhs"], "1", "max |eom.rhs| (10 rows, t_hat at V_ref)"),
             "spread": (c["spread"], "1", "largest scaled distance of a member")}
-    cols.update(_unknown_columns(c["x"]))
+    cols.update(_unknown_columns(c["x"], names, units))
     cols.update({n: (c[n], u, ln) for n, u, ln in _SI})
     t = write_table(g, "clusters", cols)
     make_dimension(t, "mode", np.arange(c["eig"].shape[1] if k else 10, dtype=np.int64), "1",
@@ -81,7 +89,7 @@ def _write_clusters(g: h5py.Group, c: dict) -> None:
                         long_name=f"{part} part of the complete-model eigenvalues, {what}")
 
 
-def _write_crosscheck(g: h5py.Group, cc: dict) -> None:
+def _write_crosscheck(g: h5py.Group, cc: dict, names, units) -> None:
     h = g.create_group("crosscheck")
     set_attrs(h, {"tol": cc["tol"], "refined": bool(cc["refined"]), "thrust_N": cc["thrust_N"]})
     e = cc["equilibria"]
@@ -95,7 +103,7 @@ def _write_crosscheck(g: h5py.Group, cc: dict) -> None:
             "segment": (p["segment"], "1", "branch point index k of the segment [k, k+1]"),
             "weight": (p["weight"], "1", "interpolation weight in the segment"),
             "V_e_mps": (p["V_e_mps"], "m/s", "speed interpolated in thrust")}
-    cols.update(_unknown_columns(np.asarray(p["x"]).reshape(-1, 8)))
+    cols.update(_unknown_columns(p["x"], names, units))
     cols.update({"refined": (np.asarray(p["refined"], bool), "1", "corrected by the solver"),
                  "found": (np.asarray(p["found"], bool), "1", "matched by an equilibrium"),
                  "equilibrium": (p["equilibrium"], "1", "matching cluster, -1 = missed")})
@@ -107,17 +115,20 @@ def write_multistart(root: h5py.Group, result: dict, crosscheck: dict | None = N
     g = root.create_group(GROUP)
     ps = result["per_start"]
     n, names = ps["x"].shape[0], result.get("start_names", ())
+    x_names, x_units = _unknowns(result)
+    start_units = tuple(result.get("start_units") or ("1",) * ps["starts"].shape[1])
     make_dimension(g, "start", np.arange(n, dtype=np.int64), "1", "start index")
     set_attrs(make_dimension(g, "coordinate", np.arange(ps["starts"].shape[1], dtype=np.int64),
                              "1", "start coordinate index"),
-              {"names": list(names), "coordinate_units": list(result.get("start_units", START_UNITS))})
-    set_attrs(make_dimension(g, "unknown", np.arange(8, dtype=np.int64), "1", "unknown index"),
-              {"names": list(UNKNOWN_NAMES), "unknown_units": list(UNKNOWN_UNITS)})
+              {"names": list(names), "coordinate_units": list(start_units)})
+    set_attrs(make_dimension(g, "unknown", np.arange(len(x_names), dtype=np.int64), "1",
+                             "unknown index"),
+              {"names": list(x_names), "unknown_units": list(x_units)})
     comp = "gzip" if n > 4096 else None
-    write_array(g, "starts", ps["starts"], units=" ".join(START_UNITS), dims=("start", "coordinate"),
+    write_array(g, "starts", ps["starts"], units=" ".join(start_units), dims=("start", "coordinate"),
                 long_name="start points (" + ", ".join(names) + ")", compression=comp)
-    write_array(g, "x", ps["x"], units=" ".join(UNKNOWN_UNITS), dims=("start", "unknown"),
-                long_name="last iterate (v, alpha, beta, p_hat, q_hat, r_hat, theta, phi)",
+    write_array(g, "x", ps["x"], units=" ".join(x_units), dims=("start", "unknown"),
+                long_name="last iterate (" + ", ".join(x_names) + ")",
                 compression=comp)
     write_mask(g, "status", ps["status"], STATUS_MEANINGS, long_name="why the solve stopped",
                dims=("start",), compression=comp)
@@ -129,9 +140,9 @@ def write_multistart(root: h5py.Group, result: dict, crosscheck: dict | None = N
                 long_name="unique equilibrium reached, -1 = not converged")
     write_mask(g, "symmetric", ps["symmetric"], _FLAG01, dims=("start",), compression=comp,
                long_name="converged to a symmetric state")
-    _write_clusters(g, result["clusters"])
+    _write_clusters(g, result["clusters"], x_names, x_units)
     if crosscheck is not None:
-        _write_crosscheck(g, crosscheck)
+        _write_crosscheck(g, crosscheck, x_names, x_units)
     u = result["controls_deg"]
     set_attrs(g, {"eqscan_kind": "multistart", "thrust_N": result["thrust_N"],
                   "T_max_N": result["T_max_N"], "reference_speed_mps": result["reference_speed_mps"],

@@ -105,7 +105,7 @@ def crosscheck(x_equilibria, branches: Mapping[str, Mapping], thrust_N: float,
     """Match unique equilibria X (K, 8) (canonical) to the branch points at ``thrust_N``.
 
     ``refine(x (M, 8)) -> (x, converged (M,) bool)`` corrects interpolated points (e.g.
-    :func:`eqscan.multistart.run.newton_refiner`); unconverged ones keep the interpolation.
+    :func:`eqscan.multistart.run.refiner`); unconverged ones keep the interpolation.
     Returns ``{"equilibria": {...}, "branch_points": {...}, "tol": tol, "refined": bool}``:
     per equilibrium ``branch`` (label, "" = on no branch), ``point`` (index into the branch
     points, −1), ``distance``; per branch point ``label``, ``segment``, ``weight``,
@@ -130,9 +130,3 @@ def crosscheck(x_equilibria, branches: Mapping[str, Mapping], thrust_N: float,
     return {"equilibria": eq_table, "branch_points": pts, "tol": float(tol),
             "refined": refine is not None, "thrust_N": float(thrust_N)}
 
-
-def branches_from_file(path) -> dict:
-    """``{label: columns}`` of ``/continuation/branches`` in an HDF5 file (any writer of
-    that layout, see :mod:`eqscan.io.branches`)."""
-    from eqscan.io.branches import read_branches
-    return {label: b["columns"] for label, b in read_branches(path).items()}

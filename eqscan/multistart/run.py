@@ -2,15 +2,18 @@
 
 Pipeline (one way): starts (grid or Sobol', :class:`~eqscan.multistart.starts.MultistartGrid`)
 → unknowns X → chunks of ``chunk_size`` starts through :func:`eqscan.solve.batched.solve_batch`
-(a refilled pool of lanes; resumable through :func:`eqscan.io.checkpoint.run_chunks`)
+(a refilled pool of lanes)
 → per-start final X, status, iterations, residual → converged states in canonical attitude
 → symmetric ones (β = p = r = 0 within ``symmetric_tol``) flagged → clustered into unique
 equilibria (:func:`eqscan.multistart.cluster.cluster_states`, Chebyshev distance in X /
 X_SCALE ≤ ``cluster_tol``, angles wrapped) with basin counts → for the aircraft: SI
 values, eigenvalues and stability of the complete 10th-order model.
 
-The core (:func:`solve_starts`, :func:`classify`) sees the problem only through a
+The core (:class:`MultistartJob`, :func:`classify`) sees the problem only through a
 :class:`System`, so a manufactured residual runs through the same code as the F-16.
+A :class:`MultistartJob` is shaped like the scan's :class:`~eqscan.scan.driver.ScanJob`:
+``compute_block(i)`` solves chunk i, ``finish(blocks)`` classifies; the orchestrator
+(:mod:`eqscan.study`) checkpoints the blocks in between, so this package does no I/O.
 Memory: the solver holds ``pool_size`` lanes; the per-start results take
 (d + n + 3) · 8 bytes per start (≈ 140 B for the aircraft: 1.4 GB at 10⁷ starts).
 """
@@ -24,7 +27,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
-from eqscan.io.checkpoint import ChunkStore, run_chunks
 from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft
 from eqscan.multistart import equilibrium as eq
@@ -158,44 +160,90 @@ def warm_up(system: System, solve: BatchSettings, start) -> float:
     return time.perf_counter() - t0
 
 
-def solve_starts(system: System, starts, settings: MultistartSettings, *, progress=None,
-                 chunk_store: ChunkStore | None = None, resume: bool = False,
-                 stage: str = "multistart") -> dict:
-    """Solve from every start; per start: ``x`` (N, n), ``status`` (N,) int8 ``Status``,
-    ``iterations`` (N,) int32, ``residual`` (N,) max |f|, and ``starts`` (N, d).
+class MultistartJob:
+    """The chunks of one multistart, computable one by one (the orchestrator checkpoints
+    them), then finished: ``finish(blocks)`` classifies all starts (:func:`classify`).
 
-    ``starts`` is an (N, d) array or a :class:`StartChunks`; they are solved in chunks of
-    ``settings.chunk_size`` (each a ``solve_batch`` call on the same compiled pool), saved to
-    ``chunk_store`` as ``stage`` when given (``resume`` skips saved chunks).
-    ``progress(done, total)`` counts chunks. Also returns ``solve_s``, the wall time.
+    ``starts`` is an (N, d) array or a :class:`StartChunks` in chunks of
+    ``settings.chunk_size``; each block is one ``solve_batch`` call on the same compiled
+    pool, with ``starts``, ``x``, ``status``, ``iterations`` and ``residual`` per start.
+    ``describe(out)``, when given, adds model-specific columns to the finished result.
     """
-    source = _as_chunks(starts, settings.chunk_size)
-    if source.chunk != settings.chunk_size and isinstance(starts, StartChunks):
-        raise ValueError(f"solve_starts: starts come in chunks of {source.chunk}, "
-                         f"settings.chunk_size = {settings.chunk_size}")
-    cursor = _Cursor(source)
 
-    def compute(i: int) -> dict:
-        s = cursor.get(i)
-        r = solve_batch(system.residual, system.to_unknowns(s), system.args,
-                        settings=settings.solve, in_range=system.in_range,
-                        x_scale=system.x_scale)
+    def __init__(self, system: System, starts, settings: MultistartSettings,
+                 describe: Callable[[dict], None] | None = None):
+        self.system, self.settings, self.describe = system, settings, describe
+        self.source = _as_chunks(starts, settings.chunk_size)
+        if self.source.chunk != settings.chunk_size and isinstance(starts, StartChunks):
+            raise ValueError(f"MultistartJob: starts come in chunks of {self.source.chunk}, "
+                             f"settings.chunk_size = {settings.chunk_size}")
+        self._cursor = _Cursor(self.source)
+        self._compile_s = 0.0
+        self._t0: float | None = None
+
+    @property
+    def n_blocks(self) -> int:
+        return self.source.n_chunks
+
+    def compute_block(self, i: int) -> dict[str, np.ndarray]:
+        """Solve chunk i (the first call also compiles the solver, timed apart)."""
+        if self._t0 is None:
+            self._compile_s = warm_up(self.system, self.settings.solve,
+                                      next(iter(_as_chunks(self.source, 1)))[0])
+            self._t0 = time.perf_counter()
+        s = self._cursor.get(i)
+        r = solve_batch(self.system.residual, self.system.to_unknowns(s), self.system.args,
+                        settings=self.settings.solve, in_range=self.system.in_range,
+                        x_scale=self.system.x_scale)
         return {"starts": s, "x": r.x, "status": r.status, "iterations": r.iterations,
                 "residual": r.residual_norm}
 
-    t0 = time.perf_counter()
-    n = source.n_chunks
-    if chunk_store is not None:
-        parts = run_chunks(stage, n, compute, chunk_store, resume, progress)
-    else:
-        parts = []
-        for i in range(n):
-            parts.append(compute(i))
+    def finish(self, blocks: list[dict]) -> dict:
+        """``{"per_start", "clusters", "status_counts", "timing"}`` (plus ``describe``'s)."""
+        t_solved = time.perf_counter()
+        per_start = {k: np.concatenate([np.asarray(b[k]) for b in blocks]) for k in blocks[0]}
+        per_start["status"] = per_start["status"].astype(np.int8)
+        clusters = classify(self.system, per_start, self.settings)
+        n = per_start["x"].shape[0]
+        solve_s = t_solved - self._t0 if self._t0 is not None else 0.0
+        timing = {"compile_s": self._compile_s, "solve_s": solve_s,
+                  "classify_s": time.perf_counter() - t_solved, "n_starts": n,
+                  "solves_per_s": n / solve_s if solve_s > 0 else 0.0}
+        timing.update(vmapped_loop_cost(per_start["iterations"], self.settings.solve.pool_size))
+        out = {"per_start": per_start, "clusters": clusters,
+               "status_counts": status_counts(per_start["status"]), "timing": timing,
+               "unknown_names": self.system.unknown_names,
+               "unknown_units": self.system.unknown_units}
+        if self.describe is not None:
+            self.describe(out)
+        return out
+
+    def run(self, progress=None) -> dict:
+        """Every block in memory, then :meth:`finish` (no checkpoints).
+        ``progress(done, total)`` counts blocks."""
+        blocks = []
+        for i in range(self.n_blocks):
+            blocks.append(self.compute_block(i))
             if progress is not None:
-                (progress.as_callback() if hasattr(progress, "as_callback") else progress)(i + 1, n)
-    out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+                (progress.as_callback() if hasattr(progress, "as_callback") else progress)(
+                    i + 1, self.n_blocks)
+        return self.finish(blocks)
+
+
+def solve_starts(system: System, starts, settings: MultistartSettings, *,
+                 progress=None) -> dict:
+    """Per start: ``x`` (N, n), ``status`` (N,) int8 ``Status``, ``iterations`` (N,),
+    ``residual`` (N,) max |f|, ``starts`` (N, d), and ``solve_s`` (wall time, compilation
+    excluded): the blocks of a :class:`MultistartJob`, unclassified."""
+    job = MultistartJob(system, starts, settings)
+    blocks = []
+    for i in range(job.n_blocks):
+        blocks.append(job.compute_block(i))
+        if progress is not None:
+            progress(i + 1, job.n_blocks)
+    out = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
     out["status"] = out["status"].astype(np.int8)
-    out["solve_s"] = time.perf_counter() - t0
+    out["solve_s"] = time.perf_counter() - job._t0
     return out
 
 
@@ -268,23 +316,10 @@ def _cluster_table(system, per_start, conv, xc, raw) -> dict:
             "symmetric": per_start["symmetric"][conv[reps]]}
 
 
-def run_core(system: System, starts, settings: MultistartSettings, *, progress=None,
-             chunk_store: ChunkStore | None = None, resume: bool = False,
-             stage: str = "multistart") -> dict:
-    """Solve and classify (the model-independent multistart): ``{"per_start", "clusters",
-    "status_counts", "timing"}``."""
-    compile_s = warm_up(system, settings.solve, next(iter(_as_chunks(starts, 1)))[0])
-    per_start = solve_starts(system, starts, settings, progress=progress,
-                             chunk_store=chunk_store, resume=resume, stage=stage)
-    t0 = time.perf_counter()
-    clusters = classify(system, per_start, settings)
-    n = per_start["x"].shape[0]
-    timing = {"compile_s": compile_s, "solve_s": per_start.pop("solve_s"),
-              "classify_s": time.perf_counter() - t0, "n_starts": n}
-    timing["solves_per_s"] = n / timing["solve_s"]
-    timing.update(vmapped_loop_cost(per_start["iterations"], settings.solve.pool_size))
-    return {"per_start": per_start, "clusters": clusters,
-            "status_counts": status_counts(per_start["status"]), "timing": timing}
+def run_core(system: System, starts, settings: MultistartSettings, *, progress=None) -> dict:
+    """Solve and classify in memory (the model-independent multistart):
+    :meth:`MultistartJob.finish`'s dict."""
+    return MultistartJob(system, starts, settings).run(progress)
 
 
 def vmapped_loop_cost(iterations, batch: int) -> dict:
@@ -301,31 +336,37 @@ def vmapped_loop_cost(iterations, batch: int) -> dict:
 
 
 # ------------------------------------------------------------------ the aircraft
-def run_multistart(aero: AeroModel, aircraft: Aircraft, controls, settings: MultistartSettings
-                   = MultistartSettings(), progress=None, chunk_store: ChunkStore | None = None,
-                   resume: bool = False, stage: str = "multistart") -> dict:
-    """Every equilibrium of the complete F-16 model at ``controls`` (δa, δe, δr deg) and
-    T = thrust_fraction · T_max, from ``settings.n_starts`` starts (module docstring).
+def multistart_job(aero: AeroModel, aircraft: Aircraft, controls,
+                   settings: MultistartSettings = MultistartSettings()) -> MultistartJob:
+    """The F-16 multistart at ``controls`` (δa, δe, δr deg) and T = thrust_fraction · T_max,
+    from ``settings.n_starts`` starts (module docstring), as blocks to compute.
 
-    ``chunk_store`` (a :class:`ChunkStore` made with this run's configuration, whose hash
-    guards ``resume``) checkpoints every chunk. Returns :func:`run_core`'s dict plus ``clusters`` columns in SI (``V_mps``, ``p_radps``,
-    ``q_radps``, ``r_radps``), the complete-model eigenvalues ``eig`` (K, 10) in 1/t̂ at
-    each equilibrium's own speed and ``eig_per_s`` (1/s), ``n_unstable``, ``stable``,
-    the weighted/unweighted residuals of ``eom.rhs`` (``residual_rhs``: max over the ten
-    rows), and the run's constants (``thrust_N``, ``reference_speed_mps``, ``controls_deg``).
+    Its ``finish`` returns the core's dict plus ``clusters`` columns in SI (``V_mps``,
+    ``p_radps``, ``q_radps``, ``r_radps``), the complete-model eigenvalues ``eig`` (K, 10)
+    in 1/t̂ at each equilibrium's own speed and ``eig_per_s`` (1/s), ``n_unstable``,
+    ``stable``, the residuals of ``eom.rhs`` (``residual_rhs``: max over the ten rows), and
+    the run's constants (``thrust_N``, ``reference_speed_mps``, ``controls_deg``).
     """
     controls_deg = np.asarray(controls, dtype=float).reshape(3)
     system = aircraft_system(aero, aircraft, controls_deg, settings)
-    out = run_core(system, settings.starts(chunk=settings.chunk_size), settings,
-                   progress=progress, chunk_store=chunk_store, resume=resume, stage=stage)
-    t0 = time.perf_counter()
     thrust_N = settings.thrust_fraction * aircraft.T_max_N
-    describe_clusters(out["clusters"], aero, aircraft, controls_deg, thrust_N, settings)
-    out["timing"]["eigen_s"] = time.perf_counter() - t0
-    out.update(thrust_N=thrust_N, T_max_N=aircraft.T_max_N, controls_deg=controls_deg,
-               reference_speed_mps=settings.reference_speed_mps, settings=settings,
-               start_names=tuple(eq.START_NAMES), start_units=eq.START_UNITS)
-    return out
+
+    def describe(out: dict) -> None:
+        t0 = time.perf_counter()
+        describe_clusters(out["clusters"], aero, aircraft, controls_deg, thrust_N, settings)
+        out["timing"]["eigen_s"] = time.perf_counter() - t0
+        out.update(thrust_N=thrust_N, T_max_N=aircraft.T_max_N, controls_deg=controls_deg,
+                   reference_speed_mps=settings.reference_speed_mps, settings=settings,
+                   start_names=tuple(eq.START_NAMES), start_units=eq.START_UNITS)
+
+    return MultistartJob(system, settings.starts(chunk=settings.chunk_size), settings, describe)
+
+
+def run_multistart(aero: AeroModel, aircraft: Aircraft, controls, settings: MultistartSettings
+                   = MultistartSettings(), progress=None) -> dict:
+    """Every equilibrium of the complete F-16 model, in memory: :func:`multistart_job` run
+    block after block (:mod:`eqscan.study` checkpoints the same blocks instead)."""
+    return multistart_job(aero, aircraft, controls, settings).run(progress)
 
 
 def describe_clusters(clusters: dict, aero, aircraft, controls_deg, thrust_N,
