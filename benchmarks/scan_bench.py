@@ -116,7 +116,7 @@ def numpy_agreement(aero, P, model: NumpyGridModel, grid) -> dict:
 def _stage_fns(aero):
     """The three compiled stages of ``make_block_fn`` (fresh jit objects: fresh compiles)."""
     def axes(alpha_rad, beta_rad, u3, P):
-        return block_axes(aero, P, alpha_rad, beta_rad, Controls(u3[0], u3[1], u3[2]))
+        return block_axes(aero, P, alpha_rad, beta_rad, Controls.from_vector(u3))
     return (jax.jit(jax.vmap(axes, in_axes=(None, None, 0, None))),
             jax.jit(jax.vmap(block_raw, in_axes=(None, 0))), jax.jit(jax.vmap(block_masked)))
 
@@ -156,7 +156,7 @@ def cost_per_point(aero, P, n_rows: int, n_beta: int, fresh: bool = True) -> dic
 
 def single_program(aero, P, n_points: float, repeats: int, chunk_rows: int) -> dict:
     """Ablation: the same block as ONE XLA program (the pre-split formulation)."""
-    one = jax.jit(jax.vmap(lambda a, b, u3, P: block_fields(aero, P, a, b, Controls(*u3)),
+    one = jax.jit(jax.vmap(lambda a, b, u3, P: block_fields(aero, P, a, b, Controls.from_vector(u3)),
                            in_axes=(None, None, 0, None)))
     a, b = grid_axes_deg(n_points)
     beta = jnp.deg2rad(jnp.asarray(b))

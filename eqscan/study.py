@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eqscan._cache import cached
 from eqscan._settings import settings_to_dict
 from eqscan.config.loader import build_config, config_to_toml, sweep_points
 from eqscan.config.schema import AeroSettings, StudyConfig
@@ -25,7 +26,8 @@ from eqscan.io.multistart_file import write_multistart
 from eqscan.io.branches import read_branches
 from eqscan.multistart.crosscheck import crosscheck
 from eqscan.multistart.run import aircraft_system, multistart_job, refiner
-from eqscan.io.scan_file import equilibrium_labels, read_seeds, write_scan
+from eqscan.io.scan_file import read_seeds, write_scan
+from eqscan.scan.labels import branch_label, equilibrium_labels
 from eqscan.model.aero import build_aero
 from eqscan.model.tables import load_tables
 from eqscan.progress import Progress
@@ -54,16 +56,13 @@ def expand_sweeps(config: StudyConfig, sweeps: list[tuple[str, tuple]],
 
 
 def load_aero(settings: AeroSettings):
-    """(tables, fitted model) for ``settings``, cached per process by table hash and fit, so
-    that every study in one process reuses the same compiled functions."""
+    """(tables, fitted model) for ``settings``, from the process-wide cache
+    (:mod:`eqscan._cache`: keyed by table hash and fit), so that every study in one process
+    reuses the same fit and compiled functions."""
     tables = load_tables(settings.data_dir or None)
-    key = (tables.sha256, settings.method, settings.lef_blend_deg)
-    if key not in _AERO_CACHE:
-        _AERO_CACHE[key] = (tables, build_aero(tables, settings.method, settings.lef_blend_deg))
-    return _AERO_CACHE[key]
-
-
-_AERO_CACHE: dict[tuple, tuple] = {}
+    key = (tables.sha256, settings.method, float(settings.lef_blend_deg))
+    return tables, cached("aero", key, lambda: build_aero(tables, settings.method,
+                                                          settings.lef_blend_deg))
 
 
 def _aero_for(config: StudyConfig, cache: dict):
@@ -138,11 +137,11 @@ def run_continuation_stage(cases: list[Case], controls: np.ndarray, eq: dict, qu
     for i, (y, case, label) in enumerate(zip(eq["y"], eq["control_index"], labels)):
         config = cases[int(case) // K].config
         problem = _problem_for(config, aero_cache)
-        prefix = f"c{int(case)}-" if controls.shape[0] > 1 else ""
         for flip in (False, True):
             branches.append(continue_from_zero_gravity(
                 problem, y, controls[int(case)], config.continuation, flip=flip,
-                label=prefix + str(label) + ("'" if flip else ""), seed_index=i))
+                label=branch_label(label, flip, int(case) if controls.shape[0] > 1 else None),
+                seed_index=i))
             prog.update()
     prog.close()
     return branches
@@ -167,12 +166,12 @@ def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkS
                                 resume, prog)
             prog.close()
             result = job.finish(blocks)
-            out.append((index, result, _crosscheck(result, branches, index, several,
-                                                   aero, config, u)))
+            out.append((index, result, crosscheck_case(result, branches, index, several,
+                                                       aero, config, u)))
     return out
 
 
-def _crosscheck(result, branches, index, prefixed, aero, config, u):
+def crosscheck_case(result, branches, index, prefixed, aero, config, u):
     """Cross-check against the branches of case ``index`` (labels ``c<index>-…`` when
     ``prefixed``): EquilibriumBranch objects or {label: columns}."""
     if not branches:

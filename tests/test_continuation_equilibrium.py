@@ -71,7 +71,7 @@ def problem(aero, aircraft):
 def short(problem, seeds):
     """Branch A (seed 0) and its flipped attitude A', C_W from 0 to 0.3."""
     return {flip: eqc.continue_from_zero_gravity(problem, seeds[0], U0, SHORT, flip=flip,
-                                                 label=eqc.branch_label(0, flip), seed_index=0)
+                                                 label=eqc.branch_label("A", flip), seed_index=0)
             for flip in (False, True)}
 
 

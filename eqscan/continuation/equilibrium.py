@@ -51,6 +51,7 @@ from eqscan.continuation.special import eigen_crossings
 from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft, NondimParams
 from eqscan.model.eom import Controls, rhs, rhs_speed_balanced, static_lef, vertical_axis_attitude
+from eqscan.scan.labels import branch_label, letters
 
 PARAMETERS = ("C_W", "da_deg", "de_deg", "dr_deg", "thrust_N")
 PARAMETER_UNITS = {"C_W": "1", "da_deg": "deg", "de_deg": "deg", "dr_deg": "deg", "thrust_N": "N"}
@@ -563,21 +564,24 @@ def continue_from_zero_gravity(problem: EquilibriumProblem, y7, u_deg,
                                 seed_index=seed_index)
 
 
-def branch_label(seed_index: int, flip: bool) -> str:
-    """"A", "B", … by seed index; "A'" for the flipped attitude (and "S12" beyond Z)."""
-    base = chr(ord("A") + seed_index) if seed_index < 26 else f"S{seed_index}"
-    return base + ("'" if flip else "")
-
-
 def continue_seeds(problem: EquilibriumProblem, y7s, controls_deg,
                    settings: EquilibriumContinuationSettings,
-                   flips: tuple[bool, ...] = (False, True)) -> list[EquilibriumBranch]:
+                   flips: tuple[bool, ...] = (False, True), labels=None,
+                   cases=None) -> list[EquilibriumBranch]:
     """C_W branches from the zero-gravity equilibria y7s (N, 7) at controls (N, 3), both attitudes.
 
-    For a scan result: ``y7s = eq["y"]``, ``controls_deg = controls[eq["control_index"]]``.
+    Labels follow :mod:`eqscan.scan.labels`, as in the files the CLI writes: ``labels``
+    (N,) are the seeds' equilibrium labels (for a scan: ``eq["label"]``; default: letters
+    in seed order), ``cases`` (N,) their control index when the scan has several (prefix
+    ``c<case>-``). ``seed_index`` is the seed's row. For a scan result: ``y7s = eq["y"]``,
+    ``controls_deg = controls[eq["control_index"]]``.
     """
     y7s = np.atleast_2d(np.asarray(y7s, dtype=float))
-    u = np.broadcast_to(np.asarray(controls_deg, dtype=float), (y7s.shape[0], 3))
+    n = y7s.shape[0]
+    u = np.broadcast_to(np.asarray(controls_deg, dtype=float), (n, 3))
+    labels = [letters(k) for k in range(n)] if labels is None else list(labels)
+    cases = [None] * n if cases is None else list(cases)
     return [continue_from_zero_gravity(problem, y, uk, settings, flip=flip,
-                                       label=branch_label(k, flip), seed_index=k)
-            for k, (y, uk) in enumerate(zip(y7s, u)) for flip in flips]
+                                       label=branch_label(lab, flip, case), seed_index=k)
+            for k, (y, uk, lab, case) in enumerate(zip(y7s, u, labels, cases))
+            for flip in flips]

@@ -26,44 +26,18 @@ non-finite); the grid fields are absent when the scan ran with store_fields = fa
 from __future__ import annotations
 
 import json
-import string
 
 import h5py
 import numpy as np
 
 from eqscan.io.hdf5 import make_dimension, write_array, write_mask
 from eqscan.scan.grid import FLAG_MEANINGS
+from eqscan.scan.labels import equilibrium_labels
 
 _STATE_COLUMNS = (("alpha_deg", "deg", "angle of attack"), ("beta_deg", "deg", "sideslip"),
                   ("p_hat", "1", "roll rate pb/2V_e"), ("q_hat", "1", "pitch rate qc/2V_e"),
                   ("r_hat", "1", "yaw rate rb/2V_e"), ("lef_cmd_deg", "deg", "flap command"),
                   ("lef_deg", "deg", "leading-edge flap"))
-
-
-def equilibrium_labels(eq: dict) -> np.ndarray:
-    """Letters A, B, C, … per control index, by increasing α (symmetric states: 'S1', …)."""
-    labels = np.empty(len(eq["root"]), dtype=object)
-    for k in np.unique(eq["control_index"]):
-        rows = np.flatnonzero(eq["control_index"] == k)
-        rows = rows[np.argsort(eq["y"][rows, 0], kind="stable")]
-        n_sym = n_asym = 0
-        for i in rows:
-            if eq["symmetric"][i]:
-                n_sym += 1
-                labels[i] = f"S{n_sym}"
-            else:
-                labels[i] = _letters(n_asym)
-                n_asym += 1
-    return labels
-
-
-def _letters(n: int) -> str:
-    s = ""
-    n += 1
-    while n:
-        n, r = divmod(n - 1, 26)
-        s = string.ascii_uppercase[r] + s
-    return s
 
 
 def sweep_dim(key: str) -> str:

@@ -105,6 +105,7 @@ class AeroModel:
     t1_a2: jax.Array    # (9, 14)
     t_eta: jax.Array    # (5,)
     lef_blend_deg: float = dataclasses.field(default=1.0, metadata=dict(static=True))
+    table_hash: str = dataclasses.field(default="", metadata=dict(static=True))  # TableSet.sha256
 
     @property
     def method(self) -> str:
@@ -148,7 +149,8 @@ def build_aero(tables: TableSet, method: str = "c1", lef_blend_deg: float = 1.0)
         t3_dh1=stack(_G3_DH1), t3_dh2=stack(_G3_DH2), t2_a1=stack(_G2_A1),
         t2_a2=stack(_G2_A2), t1_a1=stack(_G1_A1), t1_a2=stack(_G1_A2),
         t_eta=jnp.asarray(derived["eta_el"]),
-        lef_blend_deg=float(lef_blend_deg) if method == "c1" else 0.0)
+        lef_blend_deg=float(lef_blend_deg) if method == "c1" else 0.0,
+        table_hash=tables.sha256)
 
 
 def lef_deflection_deg(aero: AeroModel, lef_cmd_deg: jax.Array) -> jax.Array:

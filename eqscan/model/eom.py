@@ -42,6 +42,12 @@ class Controls(NamedTuple):
     de_deg: jax.Array = 0.0
     dr_deg: jax.Array = 0.0
 
+    @classmethod
+    def from_vector(cls, u_deg) -> "Controls":
+        """From a (3,) vector (δa, δe, δr) deg, the layout of control arrays in files and
+        of the scan's (K, 3) control rows (traceable: works on a JAX array in jit)."""
+        return cls(u_deg[0], u_deg[1], u_deg[2])
+
 
 def body_coefficients(aero: AeroModel, P: NondimParams, x, u: Controls):
     """Total (Cx, Cy, Cz, Cl, Cm, Cn) at state x: Eq. (9) with the flap at δ_l."""

@@ -96,7 +96,7 @@ def row_weights(P: NondimParams):
 
 def complete_rhs(X, pb: TrimProblem):
     """dx/dt̂ (10,) of the complete model at X with the flap at its static equilibrium."""
-    u = Controls(pb.controls_deg[0], pb.controls_deg[1], pb.controls_deg[2])
+    u = Controls.from_vector(pb.controls_deg)
     return rhs(pb.aero, pb.P, full_state(X, pb.P), u, pb.C_T)
 
 
@@ -176,7 +176,7 @@ def state_at_own_speed(X, aircraft: Aircraft, reference_speed_mps: float = REFER
 
 # ------------------------------------------------------------------ stability
 def _jacobian_at_own_speed(aero, P, x, controls_deg, C_T):
-    u = Controls(controls_deg[0], controls_deg[1], controls_deg[2])
+    u = Controls.from_vector(controls_deg)
     return jax.jacfwd(lambda y: rhs(aero, P, y, u, C_T))(x)
 
 

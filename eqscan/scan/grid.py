@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._cache import cached, fit_key
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.model.aero import AeroModel, range_flags
 from eqscan.model.aircraft import NondimParams
@@ -145,22 +146,20 @@ def make_block_fn(aero: AeroModel):
     and redone at every point, and the flags are recomputed inside each masked output:
     split, each is done once (≈ 4× faster on CPU; see docs/performance.md).
     """
-    key = id(aero)
-    if key not in _BLOCK_FNS:
-        def axes(alpha_rad, beta_rad, u3, P):
-            return block_axes(aero, P, alpha_rad, beta_rad, Controls(u3[0], u3[1], u3[2]))
-        axes_fn = jax.jit(jax.vmap(axes, in_axes=(None, None, 0, None)))
-        raw_fn = jax.jit(jax.vmap(block_raw, in_axes=(None, 0)))
-        masked_fn = jax.jit(jax.vmap(block_masked), donate_argnums=0)   # in place
-
-        def fn(alpha_rad, beta_rad, U, P):
-            return masked_fn(raw_fn(P, axes_fn(alpha_rad, beta_rad, U, P)))
-        fn.stages = (axes_fn, raw_fn, masked_fn)      # for cost analysis (benchmarks)
-        _BLOCK_FNS[key] = (aero, fn)
-    return _BLOCK_FNS[key][1]
+    return cached("scan.block_fn", fit_key(aero), lambda: _build_block_fn(aero))
 
 
-_BLOCK_FNS: dict[int, tuple] = {}   # id(aero) -> (aero kept alive, compiled function)
+def _build_block_fn(aero: AeroModel):
+    def axes(alpha_rad, beta_rad, u3, P):
+        return block_axes(aero, P, alpha_rad, beta_rad, Controls.from_vector(u3))
+    axes_fn = jax.jit(jax.vmap(axes, in_axes=(None, None, 0, None)))
+    raw_fn = jax.jit(jax.vmap(block_raw, in_axes=(None, 0)))
+    masked_fn = jax.jit(jax.vmap(block_masked), donate_argnums=0)   # in place
+
+    def fn(alpha_rad, beta_rad, U, P):
+        return masked_fn(raw_fn(P, axes_fn(alpha_rad, beta_rad, U, P)))
+    fn.stages = (axes_fn, raw_fn, masked_fn)      # for cost analysis (benchmarks)
+    return fn
 
 
 def iter_blocks(n_alpha: int, chunk_rows: int) -> Iterator[tuple[int, int]]:

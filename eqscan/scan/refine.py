@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._cache import cached, fit_key
 from eqscan._settings import check_settings, setting
 from eqscan.model.aero import AeroModel, range_flags
 from eqscan.model.aircraft import Aircraft
@@ -58,10 +59,6 @@ def reduced7_rhs(aero: AeroModel, P, y, u: Controls):
     return f[1:8], C_T
 
 
-def _u(u3):
-    return Controls(u3[0], u3[1], u3[2])
-
-
 def make_refiner(aero: AeroModel, aircraft: Aircraft, settings: RefineSettings):
     """Jitted, vmapped functions (sigma_newton, newton7, start7, describe) for one aircraft.
 
@@ -70,19 +67,15 @@ def make_refiner(aero: AeroModel, aircraft: Aircraft, settings: RefineSettings):
     call time (the scan domain widened by 1°): outside it the tables are extrapolated and
     the trigonometry would alias far-away angles onto spurious "equilibria".
     """
-    key = (id(aero), settings)
-    if key not in _REFINERS:
-        _REFINERS[key] = (aero, _build_refiner(aero, settings))
-    fns = _REFINERS[key][1]
+    key = fit_key(aero)
+    fns = cached("scan.refiner", None if key is None else (*key, settings),
+                 lambda: _build_refiner(aero, settings))
     params = refiner_params(aircraft, settings)
     return {name: _with_params(fn, params) for name, fn in fns.items()}
 
 
 def _with_params(fn, params):
     return lambda *args: fn(*args, params)
-
-
-_REFINERS: dict[tuple, tuple] = {}   # key -> (aero kept alive, functions)
 
 
 def refiner_params(aircraft: Aircraft, settings: RefineSettings) -> dict:
@@ -103,26 +96,27 @@ def _build_refiner(aero: AeroModel, settings: RefineSettings):
         return lambda x: jnp.all((x[:2] >= box[:2]) & (x[:2] <= box[2:]))
 
     def sigma_newton(ab0, u3, root, box, params):
-        f = lambda ab: sigma(aero, params["P0"], _u(u3), root, ab)
+        f = lambda ab: sigma(aero, params["P0"], Controls.from_vector(u3), root, ab)
         return newton(f, ab0, tol=tol, max_iter=it, x_scale=jnp.array([0.1, 0.1]),
                       in_range=in_box(box))
 
     def newton7(y0, u3, box, params):
-        f = lambda y: reduced7_rhs(aero, params["eq"], y, _u(u3))[0]
+        f = lambda y: reduced7_rhs(aero, params["eq"], y, Controls.from_vector(u3))[0]
         return newton(f, y0, tol=1e-14, max_iter=it, in_range=in_box(box),
                       x_scale=jnp.array([0.1, 0.1, 0.01, 0.01, 0.01, 10.0, 10.0]))
 
     def start7(ab, u3, root, params):
         """7th-order start from (α, β) and the root's rates there."""
-        fr = reduced_at_points(aero, params["P0"], ab[0], ab[1], _u(u3))
+        fr = reduced_at_points(aero, params["P0"], ab[0], ab[1], Controls.from_vector(u3))
         lef_cmd, lef = lef_equilibrium_deg(params["P0"], ab[0])
         return jnp.stack([ab[0], ab[1], fr.p[root], fr.q[root], fr.r[root], lef_cmd, lef])
 
     def describe(y, u3, params):
-        res, C_T = reduced7_rhs(aero, params["eq"], y, _u(u3))
-        jac = jax.jacfwd(lambda z: reduced7_rhs(aero, params["dyn"], z, _u(u3))[0])(y)
+        u = Controls.from_vector(u3)
+        res, C_T = reduced7_rhs(aero, params["eq"], y, u)
+        jac = jax.jacfwd(lambda z: reduced7_rhs(aero, params["dyn"], z, u)[0])(y)
         eig = jnp.linalg.eigvals(jac)
-        fr = reduced_at_points(aero, params["P0"], y[0], y[1], _u(u3))
+        fr = reduced_at_points(aero, params["P0"], y[0], y[1], u)
         root = jnp.argmin(jnp.abs(fr.p - y[2]))
         flags = range_flags(aero, y[0], y[1], y[6], u3[0], u3[1], u3[2])
         return dict(residual=jnp.max(jnp.abs(res)), C_T=C_T, eig=eig, root=root + 1,
