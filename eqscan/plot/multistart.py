@@ -11,22 +11,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import h5py
 import matplotlib
+import numpy as np
+from matplotlib.lines import Line2D
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import h5py  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-
-from eqscan.io.multistart_file import read_multistart  # noqa: E402
+from eqscan.io.multistart_file import read_multistart
+from eqscan.plot.figure import new_figure, save_png
 
 _MAX_LEGEND = 20
 
 
 def _colours(k: int) -> np.ndarray:
     """Distinct colours: tab10, then the dark and light halves of tab20b."""
-    base = np.vstack([plt.get_cmap("tab10")(np.arange(10)), plt.get_cmap("tab20b")(np.arange(20))])
+    cmap = matplotlib.colormaps
+    base = np.vstack([cmap["tab10"](np.arange(10)), cmap["tab20b"](np.arange(20))])
     return base[np.arange(k) % len(base)]
 
 
@@ -51,7 +50,7 @@ def plot_multistart(h5_path, out_png, *, seed: int = 0, parent: str = "/") -> Pa
     conv = ps["cluster"] >= 0
     lab, k_all = ps["cluster"][conv], len(cl["count"])
     colours, names = _colours(k_all), _labels(m, k_all)
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(14, 6.5), constrained_layout=True)
+    fig, (ax, bx) = new_figure(1, 2, figsize=(14, 6.5))
     x = ps["x"][conv]
     ax.scatter(np.rad2deg(x[:, 2]), np.rad2deg(x[:, 1]), s=60, c=colours[lab], lw=0, alpha=0.5)
     rng = np.random.default_rng(seed)
@@ -87,8 +86,4 @@ def plot_multistart(h5_path, out_png, *, seed: int = 0, parent: str = "/") -> Pa
     fig.suptitle(f"Multistart, T/T_max = {at['thrust_fraction']:g}, u = ({u[0]:g}, {u[1]:g}, "
                  f"{u[2]:g}) deg: {at['n_starts']} starts, {int(conv.sum())} converged; {other}",
                  fontsize=10)
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=120)
-    plt.close(fig)
-    return out_png
+    return save_png(fig, out_png, dpi=120)

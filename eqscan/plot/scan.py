@@ -6,13 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import h5py
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from eqscan.io.scan_file import case_index, read_equilibria  # noqa: E402
+from eqscan.io.scan_file import case_index, read_equilibria
+from eqscan.plot.figure import new_figure, save_png
 
 FLAG_NO_ROOT = 1
 
@@ -29,7 +26,7 @@ def plot_fig1(h5_path, out_png, control_index: int = 0, window_deg=None) -> Path
         sq, sr, flags = (g[n][idx] for n in ("sigma_q", "sigma_r", "flags"))
         u = [g[n][control_index] for n in ("da_deg", "de_deg", "dr_deg")]
     eq = read_equilibria(h5_path)
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5.2), sharey=True, constrained_layout=True)
+    fig, axes = new_figure(1, 2, figsize=(12, 5.2), sharey=True)
     for r, ax in enumerate(axes):
         no_root = (flags[r] & FLAG_NO_ROOT) != 0
         ax.contourf(b, a, no_root.astype(float), levels=[0.5, 1.5], colors=["0.85"])
@@ -51,8 +48,4 @@ def plot_fig1(h5_path, out_png, control_index: int = 0, window_deg=None) -> Path
     axes[0].set_ylabel("α (deg)")
     fig.suptitle(f"Zero-gravity equilibria, u = (δa, δe, δr) = ({u[0]:g}, {u[1]:g}, {u[2]:g}) deg;"
                  " circles: equilibria (green stable, red unstable)")
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=130)
-    plt.close(fig)
-    return out_png
+    return save_png(fig, out_png, dpi=130)
