@@ -61,12 +61,7 @@ def _cmd_run(args, stages=None) -> int:
 
 
 def _cmd_bench(args) -> int:
-    root = Path(__file__).resolve().parents[1]
-    if not (root / "benchmarks" / "__main__.py").is_file():
-        raise FileNotFoundError(f"{root / 'benchmarks'}: the benchmark harness lives in the "
-                                f"source checkout; run eqscan bench from an editable install")
-    sys.path.insert(0, str(root))
-    from benchmarks.__main__ import main as bench_main
+    from eqscan.bench.__main__ import main as bench_main
     return bench_main(args.rest)
 
 
@@ -117,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--branches", metavar="FILE.h5",
                    help="cross-check against the continuation branches of this file")
     p.set_defaults(func=lambda a: _cmd_run(a, stages=("multistart",)))
-    p = sub.add_parser("bench", help="benchmark harness (python -m benchmarks); needs a checkout")
+    p = sub.add_parser("bench", help="benchmark harness (= python -m eqscan.bench)")
     p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the harness, e.g. --quick")
     p.set_defaults(func=_cmd_bench)
     p = sub.add_parser("plot", help="draw every figure from a result file")

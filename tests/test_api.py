@@ -147,3 +147,18 @@ def test_labels_are_the_clis_and_seed_index_points_at_the_seed(example):
     np.testing.assert_array_equal(seeds.table()["alpha_deg"][row], np.rad2deg(seeds.equilibria["y"][row, 0]))
     assert A.seed_index == row
     assert eqscan.read_result(api_file).groups()[:1] == ["continuation"]
+
+
+def test_every_key_in_cli_md_exists():
+    """docs/cli.md cites only configuration keys that exist (with their current defaults)."""
+    text = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8").split("## Configuration keys")[1]
+    rows = [line.split("|")[1:3] for line in text.splitlines() if line.startswith("| `")]
+    assert len(rows) > 50
+    config = eqscan.StudyConfig()
+    for key_cell, default_cell in rows:
+        obj = config
+        for part in key_cell.strip(" `").split("."):
+            obj = getattr(obj, part)           # AttributeError names a key that is gone
+        shown = default_cell.strip(" `")
+        expected = list(obj) if isinstance(obj, tuple) else obj
+        assert shown == (repr(expected) if isinstance(expected, str) else str(expected)), key_cell

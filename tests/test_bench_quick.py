@@ -4,13 +4,23 @@ Nothing here is timing-based: the targets are reported by the harness, never ass
 
 import json
 import math
+import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # benchmarks/ is not installed
-from benchmarks.__main__ import main  # noqa: E402
+from eqscan.bench.__main__ import main   # installed with the package: no sys.path edits
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("module", ["benchmarks", "eqscan.bench"])
+def test_harness_runs_as_a_module(module):
+    """``python -m benchmarks`` (checkout) and ``python -m eqscan.bench`` reach the harness."""
+    out = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True,
+                         text=True, cwd=ROOT, env={"PATH": "", "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 0 and "--quick" in out.stdout
 
 
 @pytest.fixture(scope="module")

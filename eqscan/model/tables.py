@@ -1,8 +1,8 @@
 """Loader for the NASA TP-1538 F-16 aerodynamic tables (University of Minnesota layout).
 
-The directory holds five axis files (ALPHA1, ALPHA2, BETA1, DH1, DH2; degrees) and 44
-tables named ``<NAME>_<AXIS>_<AXIS>..._<id>.dat`` whose values run with the first named
-axis fastest (see ``../shared/aerodata/f16_tp1538/README.md``). The tables are never part
+The directory holds five axis files (ALPHA1, ALPHA2, BETA1, DH1, DH2; degrees) and the 43
+tables of :data:`TABLE_SPECS`, named ``<NAME>_<AXIS>_<AXIS>..._<id>.dat``, whose values run
+with the first named axis fastest (see ``../shared/aerodata/f16_tp1538/README.md``). The tables are never part
 of the repository: :func:`resolve_data_dir` finds them from an explicit argument, else the
 environment variable ``EQSCAN_AERODATA``, else ``../shared/aerodata/f16_tp1538`` beside the
 repository root.
@@ -93,9 +93,6 @@ class TableSet:
     tables: dict[str, np.ndarray]
     sha256: str
     directory: str
-
-    def axes_of(self, key: str) -> tuple[str, ...]:
-        return TABLE_SPECS[key][1]
 
 
 def _repo_root() -> Path:

@@ -42,12 +42,14 @@ import numpy as np
 from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft, NondimParams
 from eqscan.model.aircraft import FT_M
-from eqscan.model.eom import Controls, rhs, static_lef
+from eqscan.model.eom import STATE_NAMES, STATE_UNITS, Controls, rhs, static_lef
 from eqscan.multistart.starts import MultistartGrid, omega_vertical_rates
 
 REFERENCE_SPEED_MPS = 120.0
-UNKNOWN_NAMES = ("v", "alpha_rad", "beta_rad", "p_hat", "q_hat", "r_hat", "theta_rad", "phi_rad")
-UNKNOWN_UNITS = ("1", "rad", "rad", "1", "1", "1", "rad", "rad")
+#: The unknowns X: the state columns of ``eom`` without the flap (δ_lc, δ_l static).
+UNKNOWN_INDEX = (0, 1, 2, 3, 4, 5, 8, 9)
+UNKNOWN_NAMES = tuple(STATE_NAMES[i] for i in UNKNOWN_INDEX)
+UNKNOWN_UNITS = tuple(STATE_UNITS[i] for i in UNKNOWN_INDEX)
 START_NAMES = MultistartGrid.NAMES     # (v_ft_s, alpha_rad, beta_rad, omega_rad_s, θ, φ)
 START_UNITS = ("ft/s", "rad", "rad", "rad/s", "rad", "rad")
 #: Rows of ``eom.rhs`` that form the residual (the Eq. 7 rows 6, 7 vanish identically).

@@ -138,7 +138,9 @@ def _namespace(*arrays):
 class MultistartGrid:
     """Start box of the aircraft multistart (TOML table ``[multistart]``): speed, angle of
     attack, sideslip, turn rate about the vertical and attitude, each ``(lo, hi)`` with a
-    number of grid points. Default 6 x 7 x 5 x 6 x 5 x 10 = 63,000 grid starts."""
+    number of grid points. ``MultistartGrid()`` alone: 6 x 7 x 5 x 6 x 5 x 10 = 63,000 grid
+    starts over |ω| (the benchmark's grid, ``omega_sense = "positive"``); the study's default
+    (``MultistartSettings().grid``, signed rates) has 73,500."""
 
     v_range_ft_s: tuple[float, float] = setting((200.0, 900.0), lo=1.0, hi=5000.0, unit="ft/s")
     v_count: int = setting(6, lo=1, hi=10_000)

@@ -144,8 +144,9 @@ def reduced_at_points(aero: AeroModel, P: NondimParams, alpha, beta, u: Controls
 
 
 class GridAxes(NamedTuple):
-    """Axis stage of :func:`reduced_on_grid`: table brackets and trigonometry of α (Na, 1)
-    and β (1, Nb), everything that does not need the (Na, Nb) grid."""
+    """Axis stage of the reduced fields on a grid: table brackets and trigonometry of α
+    (Na, 1) and β (1, Nb), everything that does not need the (Na, Nb) grid. Compiled apart
+    from :func:`grid_reduced` (see :func:`eqscan.scan.grid.make_block_fn`)."""
 
     tables: GridTables
     trig: tuple          # cos α, sin α (Na, 1); cos β, sin β (1, Nb)
@@ -162,19 +163,6 @@ def grid_axes(aero: AeroModel, P: NondimParams, alpha, beta, u: Controls) -> Gri
 def grid_reduced(ax: GridAxes, P: NondimParams) -> ReducedFields:
     """Grid stage: Eqs. (12)–(22) on the grid, fields broadcastable to (…, Na, Nb)."""
     return _fields(grid_coefficients(ax.tables), ax.trig, P)
-
-
-def reduced_on_grid(aero: AeroModel, P: NondimParams, alpha, beta, u: Controls) -> ReducedFields:
-    """Reduced fields on the tensor grid alpha (Na,) × beta (Nb,) (rad): shapes (…, Na, Nb).
-
-    Under jit, compile :func:`grid_axes` and :func:`grid_reduced` separately (as
-    :func:`eqscan.scan.grid.make_block_fn` does): inside one XLA program the α-only and
-    β-only work is fused into every loop over the grid and redone at each point.
-    """
-    fields = grid_reduced(grid_axes(aero, P, alpha, beta, u), P)
-    shape = (alpha.shape[0], beta.shape[0])
-    return ReducedFields(*[jnp.broadcast_to(f, f.shape[:-2] + shape) if f.ndim >= 2
-                           else jnp.broadcast_to(f, shape) for f in fields])
 
 
 def sigma(aero: AeroModel, P: NondimParams, u: Controls, root, alpha_beta):

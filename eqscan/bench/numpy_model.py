@@ -26,6 +26,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline, RectBivariateSpline
 
 from eqscan.model.aero import derived_tables  # the node increments: plain NumPy, shared
+from eqscan.model.tables import TABLE_SPECS     # data only: which axes a table has
 
 X_CG_REF = 0.35
 LEF_MAX_DEG = 25.0
@@ -160,12 +161,7 @@ class NumpyGridModel:
         W = {"ALPHA1": self._w("ALPHA1", alpha_deg), "ALPHA2": self._w("ALPHA2", alpha_deg),
              "BETA1": self._w("BETA1", beta_deg), "DH1": self._w("DH1", de_deg),
              "DH2": self._w("DH2", de_deg)}
-        from eqscan.model.tables import TABLE_SPECS     # data only: which axes a table has
-        axes_of = {k: TABLE_SPECS[k][1] for k in TABLE_SPECS}
-        for c in ("cx", "cz", "cm", "cn", "cl"):
-            axes_of[f"{c}_de0"] = axes_of[c][:2]
-        for c in ("cy", "cn", "cl"):
-            axes_of[f"d{c}_r30"] = axes_of[f"d{c}_a20"] = ("ALPHA1", "BETA1")
+        axes_of = derived_axes()
         v = {}
         for key, T in self.t.items():
             names = axes_of[key]
@@ -207,20 +203,26 @@ class NumpyGridModel:
         return res
 
 
+def derived_axes() -> dict[str, tuple[str, ...]]:
+    """Axis names of every table of :func:`eqscan.model.aero.derived_tables`: those of
+    TP-1538 (``TABLE_SPECS``), the δe = 0 slices and the rudder/aileron increments."""
+    axes_of = {k: TABLE_SPECS[k][1] for k in TABLE_SPECS}
+    for c in ("cx", "cz", "cm", "cn", "cl"):
+        axes_of[f"{c}_de0"] = axes_of[c][:2]
+    for c in ("cy", "cn", "cl"):
+        axes_of[f"d{c}_r30"] = axes_of[f"d{c}_a20"] = ("ALPHA1", "BETA1")
+    return axes_of
+
+
 # ------------------------------------------------------------------ SciPy per point
 class ScipyPointModel:
     """Per-point model on ``scipy.interpolate`` splines at fixed controls (module docstring)."""
 
     def __init__(self, tables, controls_deg=(0.0, 0.0, 0.0), lef_blend_deg: float = 1.0):
-        from eqscan.model.tables import TABLE_SPECS
         ax = {k: np.asarray(v, float) for k, v in tables.axes.items()}
         da, de, dr = (float(u) for u in controls_deg)
         t = derived_tables(tables)
-        axes_of = {k: TABLE_SPECS[k][1] for k in TABLE_SPECS}
-        for c in ("cx", "cz", "cm", "cn", "cl"):
-            axes_of[f"{c}_de0"] = axes_of[c][:2]
-        for c in ("cy", "cn", "cl"):
-            axes_of[f"d{c}_r30"] = axes_of[f"d{c}_a20"] = ("ALPHA1", "BETA1")
+        axes_of = derived_axes()
         self.lo_hi = {k: (v[0], v[-1]) for k, v in ax.items()}
         self.s2, self.s1, self.const = {}, {}, {}
         for key, T in t.items():

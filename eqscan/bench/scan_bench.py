@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.numpy_model import NumpyGridModel, ScipyPointModel
-from benchmarks.timing import first_then_repeat, rate, repeat
+from eqscan.bench.numpy_model import NumpyGridModel, ScipyPointModel
+from eqscan.bench.timing import first_then_repeat, rate, repeat
 from eqscan.model.eom import Controls
 from eqscan.scan.grid import (GridSettings, block_axes, block_fields, block_masked, block_raw,
                               evaluate_block, iter_blocks, make_block_fn)

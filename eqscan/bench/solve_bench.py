@@ -4,9 +4,9 @@ Multistart: :func:`eqscan.multistart.run.solve_starts` (refilled pool of LM lane
 :mod:`eqscan.solve.batched`) on the F-16 equilibrium problem of
 :mod:`eqscan.multistart.equilibrium` at zero controls, from Sobol' starts in the default
 box (1e2 … 1e6; a size whose predicted time exceeds the case budget is reported, not run)
-and from the 63,000-start default grid. Baseline: ``scipy.optimize.least_squares``
+and from the 63,000-start ``MultistartGrid()`` grid (|ω| only; the study default is 73,500). Baseline: ``scipy.optimize.least_squares``
 (MINPACK LM, 2-point Jacobian) per start on the same weighted residual, written with
-:class:`benchmarks.numpy_model.ScipyPointModel`, on a sample; per-start time extrapolated.
+:class:`eqscan.bench.numpy_model.ScipyPointModel`, on a sample; per-start time extrapolated.
 
 Continuation: :func:`eqscan.continuation.equilibrium.continue_from_zero_gravity`, the full
 C_W branch from the first zero-gravity equilibrium of the default scan, timed after a
@@ -27,8 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import least_squares, root
 
-from benchmarks.numpy_model import ScipyPointModel
-from benchmarks.timing import repeat
+from eqscan.bench.numpy_model import ScipyPointModel
+from eqscan.bench.timing import repeat
 from eqscan.multistart import equilibrium as meq
 from eqscan.multistart import run as ms
 from eqscan.multistart.starts import MultistartGrid, sobol_starts

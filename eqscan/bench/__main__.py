@@ -1,0 +1,281 @@
+"""``python -m benchmarks [--quick] [-o results.json] [--plot docs/performance.png]``.
+
+One run on one machine: (a) the σ-field grid scan, (b) the multistart, (c) the C_W
+continuation, each against its NumPy / SciPy baseline in the same run, with compile
+time apart from run time, peak memory, the XLA cost per grid point against this
+machine's calibrated FLOP/s and bandwidth, and the targets as pass/fail lines (reported,
+never asserted). JAX picks the device (``jax.devices()``), so the same command runs on a
+GPU. See docs/performance.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+TARGETS = {"scan_points_per_s": 1e7, "multistart_speedup_per_start": 1000.0,
+           "multistart_63k_s": 30.0, "branch_s": 5.0}
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="eqscan bench", description=__doc__.split("\n\n")[1])
+    p.add_argument("--quick", action="store_true",
+                   help="tiny sizes and manufactured solve problems: a smoke test in seconds")
+    p.add_argument("-o", "--output", default="benchmarks/results.json", help="JSON results")
+    p.add_argument("--plot", default=None,
+                   help="PNG of throughput vs work size (default docs/performance.png; none "
+                        "with --quick unless given)")
+    p.add_argument("--budget", type=float, default=None,
+                   help="seconds per case; a size predicted to exceed it is skipped "
+                        "(default 200, quick 20)")
+    p.add_argument("--sections", default="scan,multistart,continuation",
+                   help="comma-separated subset of scan, multistart, continuation")
+    return p
+
+
+def _log(msg: str) -> None:
+    print(f"[bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def run(args) -> dict:
+    import jax
+
+    import eqscan  # noqa: F401  (float64)
+    from eqscan.bench import machine, scan_bench, solve_bench
+    from eqscan.model.aero import build_aero
+    from eqscan.model.aircraft import Aircraft
+    from eqscan.model.tables import load_tables
+
+    budget = args.budget if args.budget is not None else (20.0 if args.quick else 200.0)
+    sections = {s.strip() for s in args.sections.split(",") if s.strip()}
+    t_start = time.perf_counter()
+    res = {"meta": {"timestamp": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+                    "argv": sys.argv[1:], "quick": bool(args.quick), "budget_s": budget,
+                    "machine": machine.machine_info(), "versions": machine.versions(),
+                    "device": machine.device_info()}}
+    _log("calibration ...")
+    res["meta"]["calibration"] = machine.calibrate(256 if args.quick else 1024,
+                                                   mem_mb=32 if args.quick else 256)
+    tables = load_tables()
+    aero, aircraft = build_aero(tables, "c1"), Aircraft()
+    P = aircraft.nondim(0.0)
+    memory = {"max_rss_mb_start": machine.max_rss_mb()}
+    if "scan" in sections:
+        res["scan"] = scan_bench.run(aero, tables, P, quick=args.quick, budget_s=budget, log=_log)
+        memory["max_rss_mb_after_scan"] = machine.max_rss_mb()
+    if "multistart" in sections:
+        res["multistart"] = solve_bench.bench_multistart(aero, aircraft, tables, quick=args.quick,
+                                                         budget_s=budget, log=_log)
+        memory["max_rss_mb_after_multistart"] = machine.max_rss_mb()
+    if "continuation" in sections:
+        res["continuation"] = solve_bench.bench_continuation(aero, aircraft, tables,
+                                                             quick=args.quick, log=_log)
+        memory["max_rss_mb_after_continuation"] = machine.max_rss_mb()
+    memory["max_rss_mb"] = machine.max_rss_mb()
+    memory["device_peak_bytes"] = machine.device_peak_bytes()
+    res["memory"] = memory
+    res["limits"] = _limits(res)
+    res["targets"] = _targets(res)
+    res["meta"]["total_s"] = time.perf_counter() - t_start
+    res["meta"]["load_average_end"] = machine.machine_info()["load_average_1_5_15"]
+    del jax
+    return res
+
+
+def _default_row(scan: dict) -> dict:
+    n = scan["default_grid_points"]
+    rows = [r for r in scan["sizes"] if r["n_points"] == n] or scan["sizes"]
+    return max(rows, key=lambda r: r["n_points"] if r["n_points"] <= n else -1)
+
+
+def _limits(res: dict) -> dict:
+    """Achieved FLOP/s and bytes/s of the scan against the machine (roofline terms)."""
+    if "scan" not in res:
+        return {}
+    scan, cal = res["scan"], res["meta"]["calibration"]
+    row = _default_row(scan)
+    tot = scan["cost_analysis"]["total"]
+    flops = tot["flops_per_point"] * row["per_s_best"]
+    bw = tot["bytes_per_point"] * row["per_s_best"]
+    # the nominal peak is the CPU's; on an accelerator only the calibrated matmul applies
+    cpu = res["meta"]["device"]["backend"] == "cpu"
+    peak = res["meta"]["machine"]["nominal_peak_f64_flops"] if cpu else None
+    return {"at_n_points": row["n_points"], "flops_per_point": tot["flops_per_point"],
+            "bytes_per_point": tot["bytes_per_point"],
+            "arithmetic_intensity_flop_per_byte": tot["flops_per_point"] / tot["bytes_per_point"],
+            "achieved_flops": flops, "achieved_bytes_per_s": bw,
+            "fraction_of_matmul_flops": flops / cal["matmul_f64_flops"],
+            "fraction_of_nominal_peak": flops / peak if peak else None,
+            "fraction_of_triad_bandwidth": bw / cal["triad_bytes_per_s"]}
+
+
+def _targets(res: dict) -> list[dict]:
+    quick = res["meta"]["quick"]
+    out = []
+
+    def add(name, value, target, ok, unit):
+        out.append({"name": name, "value": value, "target": target, "unit": unit,
+                    "pass": bool(ok) if value is not None else None, "quick_mode": quick})
+
+    if "scan" in res:
+        row = _default_row(res["scan"])
+        add(f"scan >= 1e7 grid points/s, both roots, float64 ({row['n_points']} points)",
+            row["per_s_best"], TARGETS["scan_points_per_s"],
+            row["per_s_best"] >= TARGETS["scan_points_per_s"], "points/s")
+    if "multistart" in res:
+        m = res["multistart"]
+        add("multistart >= 1000x faster per start than the SciPy least_squares loop",
+            m["speedup_per_start_vs_scipy"], TARGETS["multistart_speedup_per_start"],
+            m["speedup_per_start_vs_scipy"] >= TARGETS["multistart_speedup_per_start"], "x")
+        g = m.get("default_grid")
+        add("multistart: 6.3e4 starts <= 30 s", g["solve_s"] if g else None,
+            TARGETS["multistart_63k_s"], g is not None and g["solve_s"] <= TARGETS["multistart_63k_s"], "s")
+    if "continuation" in res:
+        c = res["continuation"]
+        add("full C_W branch <= 5 s after compilation", c["min_s"], TARGETS["branch_s"],
+            c["min_s"] <= TARGETS["branch_s"], "s")
+    return out
+
+
+def _fmt(x, unit=""):
+    if x is None:
+        return "—"
+    if isinstance(x, str):
+        return x
+    a = abs(x)
+    s = f"{x:.3g}" if a < 1e4 else f"{x:.3e}"
+    return s + unit
+
+
+def table(res: dict) -> str:
+    """The results as a Markdown table (what docs/performance.md shows)."""
+    lines = ["| case | work | eqscan | baseline | speed-up |", "|---|---|---|---|---|"]
+    if "scan" in res:
+        s = res["scan"]
+        npy = {r["n_points"]: r for r in s["numpy_vectorised"]}
+        sp = s["scipy_per_point"]
+        for r in s["sizes"]:
+            b = npy.get(r["n_points"])
+            lines.append(f"| scan σ fields (pts/s, best/median; compile {r['compile_s']:.1f} s) "
+                         f"| {r['n_points']:,} pts | {_fmt(r['per_s_best'])} / {_fmt(r['per_s_median'])} "
+                         f"| NumPy {_fmt(b['per_s_best']) if b else '—'}; SciPy/pt {_fmt(sp['per_s'])} (extrap.) "
+                         f"| {_fmt(r.get('speedup_vs_numpy'))}× NumPy, {_fmt(r['speedup_vs_scipy_per_point'])}× SciPy |")
+        f = s["float32_vs_float64"]
+        acc, cc = f["accuracy"]["sigma_q"], f["accuracy"]["crossing_cells"]
+        lines.append(f"| scan float32 vs float64 | {f['n_points']:,} pts | f32 {_fmt(f['float32']['per_s_best'])}, "
+                     f"f64 {_fmt(f['float64']['per_s_best'])} pts/s | σ_q rel. err median {_fmt(acc['median_rel_err'])}, "
+                     f"p99 {_fmt(acc['p99_rel_err'])}; cells f64/f32/common "
+                     f"{cc['float64']}/{cc['float32']}/{cc['common']} | {_fmt(f['speedup_float32'])}× |")
+        if "single_program_ablation" in s:
+            a = s["single_program_ablation"]
+            lines.append(f"| ablation: block as one XLA program | {a['n_points']:,} pts | "
+                         f"{_fmt(a['per_s_best'])} pts/s | — | — |")
+    if "multistart" in res:
+        m = res["multistart"]
+        sp = m["scipy_least_squares"]
+        for r in m["sizes"]:
+            if r.get("skipped"):
+                lines.append(f"| multistart (solves/s) | {r['n_starts']:,} starts | skipped "
+                             f"(predicted {r['predicted_s']:.0f} s) | | |")
+                continue
+            lines.append(f"| multistart (solves/s; compile {m['compile_s']:.1f} s) | {r['n_starts']:,} starts | "
+                         f"{_fmt(r['solves_per_s'])} ({r['converged_fraction']:.0%} conv.) | "
+                         f"SciPy least_squares {_fmt(sp['solves_per_s'])}/s (extrap.) | "
+                         f"{_fmt(sp['per_start_s'] / r['per_start_s'])}× |")
+        g = m.get("default_grid")
+        if g:
+            lines.append(f"| multistart default grid | {g['n_starts']:,} starts | {g['solve_s']:.1f} s "
+                         f"({_fmt(g['solves_per_s'])}/s) | SciPy {sp['per_start_s'] * g['n_starts']:.0f} s (extrap.) "
+                         f"| {_fmt(sp['per_start_s'] / g['per_start_s'])}× |")
+    if "continuation" in res:
+        c = res["continuation"]
+        sp = c["scipy_root"]
+        lines.append(f"| continuation (compile {c['compile_s']:.1f} s) | {c['n_points']} points | "
+                     f"{c['min_s']:.3f} s ({_fmt(c['points_per_s'])} pts/s) | SciPy root "
+                     f"{sp['branch_s_extrapolated']:.3f} s ({_fmt(sp['points_per_s'])} pts/s) | "
+                     f"{_fmt(c['speedup_vs_scipy'])}× |")
+    return "\n".join(lines)
+
+
+def plot(res: dict, path: str) -> None:
+    from eqscan.plot.figure import new_figure
+    fig, axes = new_figure(1, 3, figsize=(14, 4.2))
+    dev = res["meta"]["device"]["device_kind"]
+    if "scan" in res:
+        ax, s = axes[0], res["scan"]
+        n = [r["n_points"] for r in s["sizes"]]
+        ax.loglog(n, [r["per_s_best"] for r in s["sizes"]], "o-", label="eqscan (best)")
+        ax.loglog(n, [r["per_s_median"] for r in s["sizes"]], "o:", color="C0", alpha=0.5,
+                  label="eqscan (median)")
+        ax.loglog([r["n_points"] for r in s["numpy_vectorised"]],
+                  [r["per_s_best"] for r in s["numpy_vectorised"]], "s-", label="NumPy vectorised")
+        ax.axhline(s["scipy_per_point"]["per_s"], color="C3", ls="--", label="SciPy per point (extrap.)")
+        ax.axhline(TARGETS["scan_points_per_s"], color="k", lw=0.8, ls=":", label="target 1e7")
+        ax.set(xlabel="grid points", ylabel="grid points / s", title="σ-field scan (both roots)")
+        ax.legend(fontsize=7)
+    if "multistart" in res:
+        ax, m = axes[1], res["multistart"]
+        ran = [r for r in m["sizes"] if not r.get("skipped")]
+        ax.loglog([r["n_starts"] for r in ran], [r["solves_per_s"] for r in ran], "o-",
+                  label="eqscan solve_starts")
+        if m.get("default_grid"):
+            g = m["default_grid"]
+            ax.loglog([g["n_starts"]], [g["solves_per_s"]], "D", color="C0", label="default grid")
+        ax.axhline(m["scipy_least_squares"]["solves_per_s"], color="C3", ls="--",
+                   label="SciPy least_squares loop (extrap.)")
+        ax.set(xlabel="starts", ylabel="starts / s", title="multistart")
+        ax.legend(fontsize=7)
+    if "continuation" in res:
+        ax, c = axes[2], res["continuation"]
+        vals = [c["points_per_s"], c["scipy_root"]["points_per_s"]]
+        ax.bar(["eqscan", "SciPy root loop"], vals, color=["C0", "C3"])
+        for i, v in enumerate(vals):
+            ax.text(i, v, f"{v:.3g}/s", ha="center", va="bottom", fontsize=8)
+        ax.set(ylabel="branch points / s", ylim=(0, 1.15 * max(vals)),
+               title=f"C_W continuation ({c['n_points']} points, {c['min_s']:.3f} s)")
+    fig.suptitle(f"eqscan benchmarks on {res['meta']['machine']['cpu_model']} "
+                 f"({res['meta']['machine']['cpu_cores']} cores), device {dev}", fontsize=9)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return x
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    res = _jsonable(run(args))
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=1, allow_nan=True))
+    plot_path = args.plot or (None if args.quick else "docs/performance.png")
+    if plot_path:
+        plot(res, plot_path)
+        res["meta"]["plot"] = plot_path
+    print(table(res))
+    print()
+    for t in res["targets"]:
+        verdict = "PASS" if t["pass"] else "FAIL" if t["pass"] is not None else "N/A"
+        tag = " (quick mode: sizes too small to judge)" if t["quick_mode"] else ""
+        print(f"{verdict}  {t['name']}: {_fmt(t['value'])} {t['unit']} (target {_fmt(t['target'])}){tag}")
+    print(f"\nresults: {out}" + (f", plot: {plot_path}" if plot_path else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
