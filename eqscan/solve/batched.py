@@ -35,12 +35,11 @@ import numpy as np
 from jax import lax
 
 from eqscan._settings import ConfigError, check_settings, setting
-from eqscan.solve.newton import (check_square, cho_solve_small, lu_solve_small,
-                                 normal_equations, residual_and_jacobian, row_dot,
-                                 stationary)
+from eqscan.solve.newton import (armijo_accepts, backtrack, check_square, cho_solve_small,
+                                 lu_solve_small, normal_equations, residual_and_jacobian,
+                                 row_dot, stationary)
 from eqscan.solve.status import FRESH, IDLE, RUNNING, Status
 
-_ARMIJO = 1e-4
 _GAIN_MIN = 1e-4        # LM: accept a step whose gain ratio exceeds this
 _LAMBDA_MIN = 1e-12     # LM: damping floor, in units of d
 _LAMBDA_MAX = 1e16      # LM: stalled beyond this damping
@@ -175,11 +174,9 @@ def _update_lm(m: _LM, fresh, good, cost, cost_t, pred, a_t, lambda0):
 
 def _update_newton(m: _Newton, fresh, good, cost, cost_t, jac_t, f_t):
     alpha = m.alpha
-    accept = good & (cost_t <= cost * (1.0 - 2.0 * _ARMIJO * alpha)) | fresh
+    accept = good & armijo_accepts(cost, cost_t, alpha) | fresh
     dz_t, ratio_t = lu_solve_small(jac_t, -f_t)
-    quad = cost * alpha**2 / (cost_t - cost + 2.0 * cost * alpha)
-    quad = jnp.where(good & (quad > 0), quad, 0.5 * alpha)
-    alpha = jnp.where(accept, 1.0, jnp.clip(quad, 0.1 * alpha, 0.5 * alpha))
+    alpha = jnp.where(accept, 1.0, backtrack(cost, cost_t, alpha, good))
     new = _Newton(jnp.where(accept[:, None], dz_t, m.dz), alpha,
                   jnp.where(accept, ratio_t, m.ratio))
     return accept, new, alpha < _ALPHA_MIN

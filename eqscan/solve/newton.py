@@ -195,6 +195,22 @@ def _classify(st, f, jac, it, z, tol, gtol, max_iter, x_max):
     return jnp.where(jnp.max(jnp.abs(f)) <= tol, Status.CONVERGED, st)
 
 
+def armijo_accepts(cost, cost_t, alpha):
+    """Sufficient decrease of cost = |f|²/2 along a Newton step of length ``alpha``:
+    cost(α) ≤ cost(0) (1 − 2 c α), c = 1e-4 (the Newton direction has cost'(0) = −2 cost)."""
+    return cost_t <= cost * (1.0 - 2.0 * _ARMIJO * alpha)
+
+
+def backtrack(cost, cost_t, alpha, usable):
+    """The next step length after a rejected trial at ``alpha``: the minimiser of the
+    quadratic through cost(0), cost'(0) = −2 cost and cost(alpha), kept in
+    [0.1, 0.5] · alpha (0.5 · alpha when the trial is unusable). The one line search of
+    :func:`newton` and of the batched Newton (:mod:`eqscan.solve.batched`)."""
+    quad = cost * alpha**2 / (cost_t - cost + 2.0 * cost * alpha)
+    quad = jnp.where(usable & (quad > 0), quad, 0.5 * alpha)
+    return jnp.clip(quad, 0.1 * alpha, 0.5 * alpha)
+
+
 def _line_search(fz, ok_at, z, f, dz, active):
     """Backtrack from ``z + dz``; returns the trial point and RUNNING, or ``z`` and a status
     (MAX_ITER standing for "no sufficient decrease")."""
@@ -208,17 +224,14 @@ def _line_search(fz, ok_at, z, f, dz, active):
 
     def accepted(c):
         alpha, (z_t, cost_t, inside, finite), k = c
-        return inside & finite & (cost_t <= cost * (1.0 - 2.0 * _ARMIJO * alpha))
+        return inside & finite & armijo_accepts(cost, cost_t, alpha)
 
     def cond(c):
         return active & ~accepted(c) & (c[2] < _MAX_HALVINGS)
 
     def body(c):
         alpha, (z_t, cost_t, inside, finite), k = c
-        # minimiser of the quadratic through cost(0), cost'(0) = -2 cost and cost(alpha)
-        quad = cost * alpha**2 / (cost_t - cost + 2.0 * cost * alpha)
-        quad = jnp.where(inside & finite & (quad > 0), quad, 0.5 * alpha)
-        alpha = jnp.clip(quad, 0.1 * alpha, 0.5 * alpha)
+        alpha = backtrack(cost, cost_t, alpha, inside & finite)
         return alpha, trial(alpha), k + 1
 
     c = lax.while_loop(cond, body, (jnp.float64(1.0), trial(1.0), 0))
