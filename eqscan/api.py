@@ -19,13 +19,11 @@ from typing import Any
 import h5py
 import numpy as np
 
-from eqscan._cache import cached, fit_key
 from eqscan._settings import settings_to_dict
 from eqscan.config.loader import config_to_toml
 from eqscan.config.loader import load_config as _load_config
 from eqscan.config.schema import StudyConfig
-from eqscan.continuation.equilibrium import (EquilibriumContinuationSettings, continue_seeds,
-                                             make_problem)
+from eqscan.continuation.equilibrium import EquilibriumContinuationSettings, continue_seeds
 from eqscan.io.branches import read_branches
 from eqscan.io.hdf5 import atomic_h5, read_config, write_config
 from eqscan.io.provenance import provenance, write_provenance
@@ -39,7 +37,7 @@ from eqscan.results import Branches, Multistart, ScanEquilibria, _open_xarray
 from eqscan.scan.driver import ScanSettings
 from eqscan.scan.driver import scan as _scan
 from eqscan.scan.labels import equilibrium_labels
-from eqscan.study import crosscheck_case, load_aero
+from eqscan.study import cached_problem, crosscheck_case, load_aero
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,12 +88,6 @@ def scan_equilibria(model: Model, controls_deg=None, settings: ScanSettings | No
                           settings.grid.step_deg, int(eq["n_candidates"]))
 
 
-def _problem(model: Model):
-    key = fit_key(model.aero)
-    return cached("continuation.problem", None if key is None else (*key, model.aircraft),
-                  lambda: make_problem(model.aero, model.aircraft))
-
-
 def continue_branches(model: Model, seeds: ScanEquilibria,
                  settings: EquilibriumContinuationSettings | None = None) -> Branches:
     """C_W branches from every zero-gravity equilibrium of ``seeds``, both attitudes
@@ -104,7 +96,7 @@ def continue_branches(model: Model, seeds: ScanEquilibria,
     settings = model.config.continuation if settings is None else settings
     eq = seeds.equilibria
     several = seeds.controls_deg.shape[0] > 1
-    branches = continue_seeds(_problem(model), eq["y"], seeds.controls_deg[eq["control_index"]],
+    branches = continue_seeds(cached_problem(model.aero, model.aircraft), eq["y"], seeds.controls_deg[eq["control_index"]],
                               settings, labels=eq["label"],
                               cases=eq["control_index"] if several else None)
     return Branches(tuple(branches), settings)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eqscan._cache import cached
+from eqscan._cache import cached, fit_key
 from eqscan._settings import settings_to_dict
 from eqscan.config.loader import build_config, config_to_toml, sweep_points
 from eqscan.config.schema import AeroSettings, StudyConfig
@@ -193,10 +193,14 @@ def branches_from_file(path) -> dict:
 
 
 def _problem_for(config: StudyConfig, aero_cache: dict):
-    key = ("problem", config.aero, config.aircraft)
-    if key not in aero_cache:
-        aero_cache[key] = make_problem(_aero_for(config, aero_cache)[1], config.aircraft)
-    return aero_cache[key]
+    return cached_problem(_aero_for(config, aero_cache)[1], config.aircraft)
+
+
+def cached_problem(aero, aircraft):
+    """The continuation problem of (fit, aircraft), from the process-wide cache."""
+    key = fit_key(aero)
+    return cached("continuation.problem", None if key is None else (*key, aircraft),
+                  lambda: make_problem(aero, aircraft))
 
 
 def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, ...] | None = None,
