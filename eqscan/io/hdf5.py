@@ -117,6 +117,10 @@ def write_config(root: h5py.Group, config_toml: str, config_tree: Mapping) -> No
     ``config_toml`` can be saved to a file and loaded again with
     :func:`eqscan.config.load_config`.
     """
+    if not isinstance(config_toml, str) or not isinstance(config_tree, Mapping):
+        raise TypeError(f"write_config(root, config_toml: str, config_tree: Mapping): got "
+                        f"{type(config_toml).__name__}, {type(config_tree).__name__}; serialise "
+                        f"a settings object with config_to_toml and settings_to_dict first")
     root.attrs["config_toml"] = config_toml
     write_json_attr(root, "config_json", dict(config_tree))
 
