@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from eqscan.config.loader import build_config, config_to_toml, sweep_points
+from eqscan._cache import cached, fit_key
+from eqscan._settings import settings_to_dict
+from eqscan.config.loader import _field_at, build_config, config_to_toml, sweep_points
 from eqscan.config.schema import AeroSettings, StudyConfig
 from eqscan.io.checkpoint import ChunkStore, partial_path, run_chunks
 from eqscan.io.hdf5 import atomic_h5, write_config
@@ -27,9 +29,11 @@ from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
 from eqscan.io.branches import write_branches
 from eqscan.io.multistart_file import write_multistart
-from eqscan.multistart.crosscheck import branches_from_file, crosscheck
-from eqscan.multistart.run import aircraft_system, refiner, run_multistart
-from eqscan.io.scan_file import equilibrium_labels, read_seeds, write_scan
+from eqscan.io.branches import read_branches
+from eqscan.multistart.crosscheck import crosscheck
+from eqscan.multistart.run import aircraft_system, multistart_job, refiner
+from eqscan.io.scan_file import read_seeds, write_scan
+from eqscan.scan.labels import branch_label, equilibrium_labels
 from eqscan.model.aero import build_aero
 from eqscan.model.tables import load_tables
 from eqscan.progress import Progress
@@ -59,16 +63,22 @@ def expand_sweeps(config: StudyConfig, sweeps: list[tuple[str, tuple]],
 
 
 def load_aero(settings: AeroSettings):
-    """(tables, fitted model) for ``settings``, cached per process by table hash and fit, so
-    that every study in one process reuses the same compiled functions."""
+    """(tables, fitted model) for ``settings``, from the process-wide cache
+    (:mod:`eqscan._cache`: keyed by table hash and fit), so that every study in one process
+    reuses the same fit and compiled functions."""
     tables = load_tables(settings.data_dir or None)
-    key = (tables.sha256, settings.method, settings.lef_blend_deg)
-    if key not in _AERO_CACHE:
-        _AERO_CACHE[key] = (tables, build_aero(tables, settings.method, settings.lef_blend_deg))
-    return _AERO_CACHE[key]
+    key = (tables.sha256, settings.method, float(settings.lef_blend_deg))
+    return tables, cached("aero", key, lambda: build_aero(tables, settings.method,
+                                                          settings.lef_blend_deg))
 
 
-_AERO_CACHE: dict[tuple, tuple] = {}
+
+def key_unit(key: str) -> str:
+    """Units of a configuration key, from its ``setting(unit=...)``; "1" when it has none
+    (a dimensionless number)."""
+    return _field_at(StudyConfig, key)[1].get("unit") or "1"
+
+
 log = logging.getLogger(__name__)
 
 
@@ -144,11 +154,11 @@ def run_continuation_stage(cases: list[Case], controls: np.ndarray, eq: dict, qu
     for i, (y, case, label) in enumerate(zip(eq["y"], eq["control_index"], labels)):
         config = cases[int(case) // K].config
         problem = _problem_for(config, aero_cache)
-        prefix = f"c{int(case)}-" if controls.shape[0] > 1 else ""
         for flip in (False, True):
             branches.append(continue_from_zero_gravity(
                 problem, y, controls[int(case)], config.continuation, flip=flip,
-                label=prefix + str(label) + ("'" if flip else ""), seed_index=i))
+                label=branch_label(label, flip, int(case) if controls.shape[0] > 1 else None),
+                seed_index=i))
             prog.update()
     prog.close()
     return branches
@@ -166,19 +176,19 @@ def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkS
         _, aero = _aero_for(config, aero_cache)
         for k, u in enumerate(config.controls.vectors()):
             index = n * len(config.controls.vectors()) + k
-            s = config.multistart
-            n_chunks = -(-s.n_starts // s.chunk_size)
-            prog = Progress(n_chunks, f"multistart case {index}" if several else "multistart",
+            job = multistart_job(aero, config.aircraft, u, config.multistart)
+            prog = Progress(job.n_blocks, f"multistart case {index}" if several else "multistart",
                             quiet=quiet, unit="chunks")
-            result = run_multistart(aero, config.aircraft, u, s, progress=prog,
-                                    chunk_store=store, resume=resume, stage=f"multistart{index:04d}")
+            blocks = run_chunks(f"multistart{index:04d}", job.n_blocks, job.compute_block, store,
+                                resume, prog)
             prog.close()
-            out.append((index, result, _crosscheck(result, branches, index, several,
-                                                   aero, config, u)))
+            result = job.finish(blocks)
+            out.append((index, result, crosscheck_case(result, branches, index, several,
+                                                       aero, config, u)))
     return out
 
 
-def _crosscheck(result, branches, index, prefixed, aero, config, u):
+def crosscheck_case(result, branches, index, prefixed, aero, config, u):
     """Cross-check against the branches of case ``index`` (labels ``c<index>-…`` when
     ``prefixed``): EquilibriumBranch objects or {label: columns}."""
     if not branches:
@@ -193,21 +203,35 @@ def _crosscheck(result, branches, index, prefixed, aero, config, u):
                       result["reference_speed_mps"], refine=refiner(system, config.multistart))
 
 
+def branches_from_file(path) -> dict:
+    """``{label: columns}`` of ``/continuation/branches`` in an HDF5 file (any writer of
+    that layout, see :mod:`eqscan.io.branches`), for the multistart's cross-check."""
+    return {label: b["columns"] for label, b in read_branches(path).items()}
+
+
 def _problem_for(config: StudyConfig, aero_cache: dict):
-    key = ("problem", config.aero, config.aircraft)
-    if key not in aero_cache:
-        aero_cache[key] = make_problem(_aero_for(config, aero_cache)[1], config.aircraft)
-    return aero_cache[key]
+    return cached_problem(_aero_for(config, aero_cache)[1], config.aircraft)
 
 
-def run_study(config: StudyConfig, out_path: str | Path, *, limits: Limits | None = None,
-              **options) -> Path:
+def cached_problem(aero, aircraft):
+    """The continuation problem of (fit, aircraft), from the process-wide cache."""
+    key = fit_key(aero)
+    return cached("continuation.problem", None if key is None else (*key, aircraft),
+                  lambda: make_problem(aero, aircraft))
+
+
+def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, ...] | None = None,
+              sweeps: list[tuple[str, tuple]] = (), base_tree: dict | None = None,
+              origin: str = "configuration", overwrite: bool = False, resume: bool = False,
+              quiet: bool = False, seeds: str | Path | None = None,
+              branches_file: str | Path | None = None, limits: Limits | None = None) -> Path:
     """Run ``stages`` (default: config.stages) and write ``out_path`` atomically.
 
     The continuation starts from this run's scan, or, without a scan stage, from the
     equilibria of the scan file ``seeds``. The multistart is cross-checked against this
-    run's branches, or those of ``branches_file``. ``options`` are those of
-    :func:`_run_locked`.
+    run's branches, or those of ``branches_file``. ``sweeps`` are ``(key, values)`` pairs
+    (first outermost) applied to ``base_tree`` (the configuration as read from ``origin``);
+    ``limits`` bound the estimated memory and disk (:mod:`eqscan.limits`).
 
     Before any work: the output is checked (not a directory, writable, free space for the
     estimate of :mod:`eqscan.limits`), its lock taken (:class:`~eqscan.io.lock.OutputLock`,
@@ -215,10 +239,12 @@ def run_study(config: StudyConfig, out_path: str | Path, *, limits: Limits | Non
     branch file checked.
     """
     out_path = Path(out_path)
-    check_output_target(out_path, options.get("overwrite", False))
-    with OutputLock(out_path, quiet=options.get("quiet", False)):
-        remove_stale_temporaries(out_path, options.get("quiet", False))
-        return _run_locked(config, out_path, limits=limits or Limits(), **options)
+    check_output_target(out_path, overwrite)
+    with OutputLock(out_path, quiet=quiet):
+        remove_stale_temporaries(out_path, quiet)
+        return _run_locked(config, out_path, stages=stages, sweeps=sweeps, base_tree=base_tree,
+                           origin=origin, overwrite=overwrite, resume=resume, quiet=quiet,
+                           seeds=seeds, branches_file=branches_file, limits=limits or Limits())
 
 
 def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] | None = None,
@@ -290,7 +316,7 @@ def _write_result(out_path, overwrite, pending, tables, config, stages, sweeps, 
     HDF5 writes aborts it before the rename (nothing is kept half-written)."""
     with atomic_h5(out_path, overwrite=overwrite) as f:
         write_provenance(f, provenance(tables.sha256))
-        write_config(f, config)
+        write_config(f, config_to_toml(config), settings_to_dict(config))
         f.attrs["stages"] = ",".join(stages)
         f.attrs["sweeps"] = repr([(k, list(v)) for k, v in sweeps])
         if scan is not None:
@@ -298,7 +324,7 @@ def _write_result(out_path, overwrite, pending, tables, config, stages, sweeps, 
             write_scan(f, scan["alpha_deg"], scan["beta_deg"], scan["controls"], scan["sweep"],
                        scan["fields"], scan["equilibria"],
                        {"step_deg": g.step_deg, "n_candidates": int(scan["equilibria"]["n_candidates"])},
-                       sweep_axes=dict(sweeps))
+                       sweep_axes=dict(sweeps), sweep_units={k: key_unit(k) for k, _ in sweeps})
         if branches is not None:
             write_branches(f, branches, config.continuation)
         for index, result, check in multistart or ():

@@ -26,13 +26,13 @@ non-finite); the grid fields are absent when the scan ran with store_fields = fa
 from __future__ import annotations
 
 import json
-import string
 
 import h5py
 import numpy as np
 
 from eqscan.io.hdf5 import check_schema, make_dimension, write_array, write_mask
 from eqscan.scan.grid import FLAG_MEANINGS
+from eqscan.scan.labels import equilibrium_labels
 
 _STATE_COLUMNS = (("alpha_deg", "deg", "angle of attack"), ("beta_deg", "deg", "sideslip"),
                   ("p_hat", "1", "roll rate pb/2V_e"), ("q_hat", "1", "pitch rate qc/2V_e"),
@@ -40,50 +40,14 @@ _STATE_COLUMNS = (("alpha_deg", "deg", "angle of attack"), ("beta_deg", "deg", "
                   ("lef_deg", "deg", "leading-edge flap"))
 
 
-def equilibrium_labels(eq: dict) -> np.ndarray:
-    """Letters A, B, C, … per control index, by increasing α (symmetric states: 'S1', …)."""
-    labels = np.empty(len(eq["root"]), dtype=object)
-    for k in np.unique(eq["control_index"]):
-        rows = np.flatnonzero(eq["control_index"] == k)
-        rows = rows[np.argsort(eq["y"][rows, 0], kind="stable")]
-        n_sym = n_asym = 0
-        for i in rows:
-            if eq["symmetric"][i]:
-                n_sym += 1
-                labels[i] = f"S{n_sym}"
-            else:
-                labels[i] = _letters(n_asym)
-                n_asym += 1
-    return labels
-
-
-def _letters(n: int) -> str:
-    s = ""
-    n += 1
-    while n:
-        n, r = divmod(n - 1, 26)
-        s = string.ascii_uppercase[r] + s
-    return s
-
-
 def sweep_dim(key: str) -> str:
     return "sw_" + key.replace(".", "_")
 
 
-def sweep_units(key: str) -> str:
-    """Units of a swept configuration key, from its ``setting(unit=...)``; "1" when it has
-    none (a dimensionless number) or the key is not a StudyConfig key."""
-    from eqscan.config.loader import _field_at
-    from eqscan.config.schema import StudyConfig
-    try:
-        return _field_at(StudyConfig, key)[1].get("unit") or "1"
-    except Exception:  # an unknown key was refused long before; keep the file writable
-        return "1"
-
-
 def write_scan(root: h5py.Group, alpha_deg, beta_deg, controls: np.ndarray,
                sweep: dict[str, np.ndarray], fields: dict[str, np.ndarray] | None,
-               eq: dict, attrs: dict, sweep_axes: dict[str, np.ndarray] | None = None
+               eq: dict, attrs: dict, sweep_axes: dict[str, np.ndarray] | None = None,
+               sweep_units: dict[str, str] | None = None
                ) -> h5py.Group:
     """Write the scan group. controls (cases, 3); sweep key -> (cases,) values; fields
     stacked on cases, reshaped to (n_sweep_1, …, K, …) with ``sweep_axes`` (key -> values)."""
@@ -98,13 +62,13 @@ def write_scan(root: h5py.Group, alpha_deg, beta_deg, controls: np.ndarray,
     make_dimension(g, "case", np.arange(n_cases), "1", "case index (sweep point, control)")
     make_dimension(g, "control", np.arange(K), "1", "control vector index")
     for key, values in sweep_axes.items():
-        make_dimension(g, sweep_dim(key), np.asarray(values, float), sweep_units(key),
+        make_dimension(g, sweep_dim(key), np.asarray(values, float), (sweep_units or {}).get(key, "1"),
                        f"swept {key}")
     for i, name in enumerate(("da_deg", "de_deg", "dr_deg")):
         write_array(g, name, controls[:, i], units="deg", long_name=name[:2] + " deflection",
                     dims=("case",))
     for key, values in sweep.items():
-        write_array(g, f"sweep_{key}", np.asarray(values, float), units=sweep_units(key),
+        write_array(g, f"sweep_{key}", np.asarray(values, float), units=(sweep_units or {}).get(key, "1"),
                     long_name=f"swept value of {key}", dims=("case",))
     g.attrs["sweep_keys"] = json.dumps(list(sweep))
     lead_shape = tuple(len(v) for v in sweep_axes.values()) + (K,)

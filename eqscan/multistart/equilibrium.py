@@ -42,12 +42,14 @@ import numpy as np
 from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft, NondimParams
 from eqscan.model.aircraft import FT_M
-from eqscan.model.eom import Controls, rhs, static_lef
+from eqscan.model.eom import STATE_NAMES, STATE_UNITS, Controls, rhs, static_lef
 from eqscan.multistart.starts import MultistartGrid, omega_vertical_rates
 
 REFERENCE_SPEED_MPS = 120.0
-UNKNOWN_NAMES = ("v", "alpha_rad", "beta_rad", "p_hat", "q_hat", "r_hat", "theta_rad", "phi_rad")
-UNKNOWN_UNITS = ("1", "rad", "rad", "1", "1", "1", "rad", "rad")
+#: The unknowns X: the state columns of ``eom`` without the flap (δ_lc, δ_l static).
+UNKNOWN_INDEX = (0, 1, 2, 3, 4, 5, 8, 9)
+UNKNOWN_NAMES = tuple(STATE_NAMES[i] for i in UNKNOWN_INDEX)
+UNKNOWN_UNITS = tuple(STATE_UNITS[i] for i in UNKNOWN_INDEX)
 START_NAMES = MultistartGrid.NAMES     # (v_ft_s, alpha_rad, beta_rad, omega_rad_s, θ, φ)
 START_UNITS = ("ft/s", "rad", "rad", "rad/s", "rad", "rad")
 #: Rows of ``eom.rhs`` that form the residual (the Eq. 7 rows 6, 7 vanish identically).
@@ -96,7 +98,7 @@ def row_weights(P: NondimParams):
 
 def complete_rhs(X, pb: TrimProblem):
     """dx/dt̂ (10,) of the complete model at X with the flap at its static equilibrium."""
-    u = Controls(pb.controls_deg[0], pb.controls_deg[1], pb.controls_deg[2])
+    u = Controls.from_vector(pb.controls_deg)
     return rhs(pb.aero, pb.P, full_state(X, pb.P), u, pb.C_T)
 
 
@@ -176,7 +178,7 @@ def state_at_own_speed(X, aircraft: Aircraft, reference_speed_mps: float = REFER
 
 # ------------------------------------------------------------------ stability
 def _jacobian_at_own_speed(aero, P, x, controls_deg, C_T):
-    u = Controls(controls_deg[0], controls_deg[1], controls_deg[2])
+    u = Controls.from_vector(controls_deg)
     return jax.jacfwd(lambda y: rhs(aero, P, y, u, C_T))(x)
 
 

@@ -13,12 +13,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from eqscan.io.curves import read_curve, read_diagram  # noqa: E402
+from eqscan.io.curves import read_curve, read_diagram
+from eqscan.plot.figure import new_figure, save_png
 
 TYPE_STYLE = {"LP": dict(marker="s", color="tab:red"), "HB": dict(marker="o", color="tab:blue"),
               "BP": dict(marker="^", color="tab:green"), "UZ": dict(marker="x", color="k"),
@@ -50,7 +48,7 @@ def _stretches(mask: np.ndarray):
 def plot_parameter_plane(path: str | Path, names: Sequence[str], out_png: str | Path, *,
                          title: str | None = None) -> Path:
     """Curves ``names`` (groups written by :func:`eqscan.io.curves.write_curve`) in one plane."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    fig, ax = new_figure(1, 1, figsize=(6.4, 4.8))
     p_names = None
     for name in names:
         c = read_curve(path, name)
@@ -86,11 +84,11 @@ def plot_diagram(path: str | Path, name: str, state: str, out_png: str | Path, *
     pname = d["attrs"]["parameter"]
     if state not in d["attrs"]["state_names"]:
         raise ValueError(f"state {state!r}: the diagram has {d['attrs']['state_names']}")
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    fig, ax = new_figure(1, 1, figsize=(6.4, 4.8))
     marks = []
     for k, b in d["branches"].items():
         lam, y, stable = b["columns"][pname], b["columns"][state], b["columns"]["stable"].astype(bool)
-        color = plt.get_cmap("tab10").colors[k % 10]
+        color = matplotlib.colormaps["tab10"].colors[k % 10]
         ax.plot(np.where(_stretches(stable), lam, np.nan), np.where(_stretches(stable), y, np.nan),
                 "-", color=color, label=f"branch {k}")
         ax.plot(np.where(_stretches(~stable), lam, np.nan), np.where(_stretches(~stable), y, np.nan),
@@ -107,8 +105,4 @@ def plot_diagram(path: str | Path, name: str, state: str, out_png: str | Path, *
 
 
 def _save(fig, out_png) -> Path:
-    out = Path(out_png)
-    fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return save_png(fig, out_png, dpi=120)

@@ -25,14 +25,11 @@ import json
 import re
 from pathlib import Path
 
-import matplotlib
+import h5py
+import numpy as np
 
-matplotlib.use("Agg")
-import h5py  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from eqscan.io.branches import read_branches  # noqa: E402
+from eqscan.io.branches import read_branches
+from eqscan.plot.figure import new_figure, save_png
 
 MODES = ("short period", "Dutch roll", "phugoid", "roll", "spiral", "flap lag")
 _MODE_COLOURS = dict(zip(MODES, ("tab:blue", "tab:orange", "tab:green", "tab:red",
@@ -107,7 +104,7 @@ def plot_branch_eigenvalues(h5_path, label: str, out_png) -> Path:
     """Root locus and Re(λ) against the parameter for branch ``label`` (module docstring)."""
     s = branch_spectrum(h5_path, label)
     lam, ev, names = s["parameter"], s["eig"], s["names"]
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 5.2), constrained_layout=True)
+    fig, (ax, bx) = new_figure(1, 2, figsize=(13, 5.2))
     par = np.broadcast_to(lam[:, None], ev.shape)
     sc = ax.scatter(ev.real.ravel(), ev.imag.ravel(), c=par.ravel(), s=10, cmap="viridis")
     fig.colorbar(sc, ax=ax, label=f"{s['parameter_name']} ({s['parameter_units']})")
@@ -132,11 +129,7 @@ def plot_branch_eigenvalues(h5_path, label: str, out_png) -> Path:
     bx.legend(fontsize=7, loc="best")
     for a in (ax, bx):
         a.grid(alpha=0.3)
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
+    return save_png(fig, out_png, dpi=110)
 
 
 def file_stem(label: str) -> str:

@@ -13,23 +13,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import h5py
 import matplotlib
+import numpy as np
+from matplotlib.lines import Line2D
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import h5py  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-
-from eqscan.io.multistart_file import read_multistart  # noqa: E402
-from eqscan.plot.scan import stability_colour  # noqa: E402
+from eqscan.io.multistart_file import read_multistart
+from eqscan.plot.figure import blank_figure, save_png
+from eqscan.plot.scan import stability_colour
 
 _MAX_LEGEND = 20
 
 
 def _colours(k: int) -> np.ndarray:
     """Distinct colours: tab10, then the dark and light halves of tab20b."""
-    base = np.vstack([plt.get_cmap("tab10")(np.arange(10)), plt.get_cmap("tab20b")(np.arange(20))])
+    cmap = matplotlib.colormaps
+    base = np.vstack([cmap["tab10"](np.arange(10)), cmap["tab20b"](np.arange(20))])
     return base[np.arange(k) % len(base)]
 
 
@@ -100,7 +99,7 @@ def plot_multistart(h5_path, out_png, *, parent: str = "/") -> Path:
     conv = ps["cluster"] >= 0
     lab, k_all = ps["cluster"][conv], len(cl["count"])
     colours, names = _colours(k_all), _labels(m, k_all)
-    fig = plt.figure(figsize=(16, 6.8), constrained_layout=True)
+    fig = blank_figure(figsize=(16, 6.8))
     left, right = fig.subfigures(1, 2, width_ratios=(1.0, 1.15))
     ax = left.subplots()
     x = ps["x"][conv]
@@ -136,8 +135,4 @@ def plot_multistart(h5_path, out_png, *, parent: str = "/") -> Path:
     fig.suptitle(f"Multistart, T/T_max = {at['thrust_fraction']:g}, u = ({u[0]:g}, {u[1]:g}, "
                  f"{u[2]:g}) deg: {at['n_starts']} starts, {int(conv.sum())} converged; {other}",
                  fontsize=10)
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=120)
-    plt.close(fig)
-    return out_png
+    return save_png(fig, out_png, dpi=120)

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import eqscan  # noqa: F401  (float64)
-from benchmarks.timing import first_then_repeat
+from eqscan.bench.timing import first_then_repeat
 from eqscan.continuation import ContinuationSettings, bifurcation_diagram, continue_fold
 
 N_MODES = 4
