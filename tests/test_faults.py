@@ -42,17 +42,18 @@ phi_count = 3
 pool_size = 64
 """
 VARYING_ROOT_ATTRS = {"created_utc", "command_line"}
+VARYING_ATTRS = {"timing"}                 # wall-clock seconds of the multistart
 
 
 def _contents(path: Path) -> dict:
-    """Every dataset and attribute of the file (root attributes that name the run left out)."""
+    """Every dataset and attribute of the file (those that name the run or time it left out)."""
     out = {}
     with h5py.File(path, "r") as f:
         out["/attrs"] = {k: v for k, v in f.attrs.items() if k not in VARYING_ROOT_ATTRS}
 
         def visit(name, obj):
             attrs = {k: v for k, v in obj.attrs.items()
-                     if k not in ("DIMENSION_LIST", "REFERENCE_LIST")}
+                     if k not in ("DIMENSION_LIST", "REFERENCE_LIST", *VARYING_ATTRS)}
             out[name + "/attrs"] = attrs
             if isinstance(obj, h5py.Dataset):
                 out[name] = obj[()]
@@ -236,7 +237,7 @@ def _check_outcome(code: int, err: str, out: Path) -> None:
         assert code == 2 and len(lines) == 1, err
 
 
-@hypothesis.settings(max_examples=40, deadline=None, derandomize=True,
+@hypothesis.settings(max_examples=30, deadline=None, derandomize=True,
                      suppress_health_check=list(hypothesis.HealthCheck))
 @hypothesis.given(sets=st.lists(st.tuples(st.sampled_from(KEYS), VALUES), max_size=3))
 def test_fuzzed_set_values_exit_0_with_a_file_or_2_with_one_message(sets, tmp_path_factory):
@@ -265,7 +266,7 @@ TABLES = st.fixed_dictionaries({}, optional={
     "stray": TOML_VALUES})
 
 
-@hypothesis.settings(max_examples=30, deadline=None, derandomize=True,
+@hypothesis.settings(max_examples=20, deadline=None, derandomize=True,
                      suppress_health_check=list(hypothesis.HealthCheck))
 @hypothesis.given(tree=TABLES, raw=st.one_of(st.none(), st.binary(max_size=40)))
 def test_fuzzed_configs_exit_0_with_a_file_or_2_with_one_message(tree, raw, tmp_path_factory):

@@ -270,27 +270,29 @@ def test_resource_estimates_refuse_before_work(config, tmp_path, capsys, extra, 
     assert not (tmp_path / "o.h5.partial").exists()
 
 
-def test_full_disk_is_refused_from_the_free_space(config, tmp_path, capsys):
-    mnt = _tmpfs(tmp_path / "small", "512k")
+def test_full_disk_is_refused_from_the_free_space(config, tmp_path, capsys, tmpfs):
+    mnt = tmpfs(tmp_path / "small", "512k")
     _one_error(["scan", str(config), "-o", str(mnt / "o.h5"), "-q", *_sets()], capsys,
                ["GiB of disk", "are free"])
 
 
-def _tmpfs(path: Path, size: str) -> Path:
-    path.mkdir()
-    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
-                          capture_output=True, text=True)
-    if proc.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here ({proc.stderr.strip()})")
-    return path
+@pytest.fixture
+def tmpfs():
+    """``mount(path, size)``: a tmpfs of ``size`` at ``path``, unmounted after the test;
+    the test is skipped, with the reason, where mounting is not permitted."""
+    mounted = []
 
-
-@pytest.fixture(autouse=True)
-def _unmount(tmp_path):
-    yield
-    for p in (tmp_path / "small", tmp_path / "tiny"):
-        if p.is_mount():
-            subprocess.run(["umount", str(p)], check=False)
+    def mount(path: Path, size: str) -> Path:
+        path.mkdir()
+        proc = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here ({proc.stderr.strip()})")
+        mounted.append(path)
+        return path
+    yield mount
+    for path in mounted:
+        subprocess.run(["umount", str(path)], check=False)
 
 
 # ----------------------------------------------------------------------------- 5. bad input
