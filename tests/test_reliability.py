@@ -320,25 +320,32 @@ def test_output_that_is_an_existing_directory(config, tmp_path, capsys):
                ["is a directory"])
 
 
-def test_read_only_output_directory_without_dac_override(config, tmp_path):
-    """Root ignores permission bits; without CAP_DAC_OVERRIDE (capsh) it is refused before
-    any work, with one error line."""
+@pytest.mark.parametrize("case", ["read_only_output", "unreadable_table"])
+def test_permissions_without_dac_override(config, tmp_path, table_copy, case):
+    """Root ignores permission bits; without CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH
+    (capsh) a read-only output
+    directory and an unreadable table are each one error, before any work."""
     if shutil.which("capsh") is None:
         pytest.skip("capsh (Debian libcap2-bin) is not installed")
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
-    cmd = (f"{sys.executable} -m eqscan.cli scan {config} -o {ro / 'o.h5'} -q --no-figures "
-           + " ".join(_sets()))
-    proc = subprocess.run(["capsh", "--drop=cap_dac_override", "--", "-c", cmd],
+    out_dir = tmp_path / "ro"
+    out_dir.mkdir()
+    if case == "read_only_output":
+        out_dir.chmod(0o555)
+        expected = "cannot write in the output directory"
+    else:
+        (table_copy / "CL1320_ALPHA1_606.dat").chmod(0)
+        expected = "CL1320_ALPHA1_606.dat: cannot read the table file (Permission denied)"
+    cmd = (f"{sys.executable} -m eqscan.cli scan {config} -o {out_dir / 'o.h5'} -q "
+           f"--no-figures --aerodata {table_copy} " + " ".join(_sets()))
+    proc = subprocess.run(["capsh", "--drop=cap_dac_override,cap_dac_read_search", "--", "-c", cmd],
                           capture_output=True, text=True, timeout=300, cwd=ROOT,
                           env={**os.environ, "PYTHONPATH": str(ROOT), "EQSCAN_JAX_CACHE": "off"})
-    if "cannot" in proc.stderr and "capsh" in proc.stderr:
+    if "capsh" in proc.stderr:
         pytest.skip(f"capsh cannot drop the capability here: {proc.stderr.strip()}")
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("eqscan: error:") == 1 and "Traceback" not in proc.stderr
-    assert "cannot write in the output directory" in proc.stderr
-    assert list(ro.iterdir()) == []
+    assert expected in proc.stderr
+    assert not (out_dir / "o.h5").exists()
 
 
 def _bad_result(tmp_path: Path, kind: str) -> Path:
