@@ -1,41 +1,49 @@
-"""The paper's continuation of the F-16 equilibria, on the general core :func:`continue_branch`.
+"""Continuation of the F-16 equilibria in any parameter, on the general core :func:`continue_branch`.
 
-**In C_W** (the paper's step 2). Unknowns z = (α, β, p̂, q̂, r̂, δ_lc, δ_l, θ, φ) (rad, 1, deg,
-rad), v = 1, C_T eliminated through v̇ = 0 with gravity included; the residual is rows 1..9
-of :func:`eqscan.model.eom.rhs_speed_balanced` with the groups ``static_lef(nondim(C_W))``,
-i.e. Eqs. (2)–(8) with h = 4H √C_W / (b² √(2ρSmg)) varying along the branch. The branch
-starts at C_W = 0 exactly, from a zero-gravity equilibrium with the attitude of
-:func:`eqscan.model.eom.vertical_axis_attitude` (or its flip).
+Every parameter lives in the traced vector θ of :mod:`eqscan.continuation.aircraft_parameters`
+(aircraft fields, controls, thrust, 1/V_e); a continuation moves along θ₀ + lam·dθ, so one
+compilation per *family* serves every parameter, start and value. Two families:
+
+**Speed family** (C_W, V_e, or a control/aircraft setting with ``hold = "speed"``). Unknowns
+z = (α, β, p̂, q̂, r̂, δ_lc, δ_l, θ, φ) (rad, 1, deg, rad), v = 1, C_T eliminated through
+v̇ = 0 with gravity included; the residual is rows 1..9 of
+:func:`eqscan.model.eom.rhs_speed_balanced` with the groups of θ at √C_W = σ, i.e.
+Eqs. (2)–(8) with h = 4H σ / (b² √(2ρSmg)). σ = lam for C_W (see below), σ = V₁/V_e with
+V_e = 20 m/s · lam for V_e, otherwise σ = V₁/V_e at the start's fixed V_e (V₁ = √(2mg/(ρS)):
+a mass or density change at fixed speed changes C_W). The thrust needed follows.
 
 Because h ∝ √C_W, ∂f/∂C_W is infinite at C_W = 0 and the branch leaves it with
-dz/dC_W ~ C_W^(-1/2). The continuation variable is therefore ``lam = σ = √C_W`` (f is smooth
-in σ); columns and special points report C_W = σ². For σ > 0 folds in σ and in C_W coincide.
+dz/dC_W ~ C_W^(-1/2). The C_W continuation variable is therefore ``lam = σ = √C_W`` (f is
+smooth in σ); columns and special points report C_W = σ². For σ > 0 folds in σ and in C_W
+coincide. The paper's C_W branch starts at C_W = 0 exactly, from a zero-gravity equilibrium
+with the attitude of :func:`eqscan.model.eom.vertical_axis_attitude` (or its flip).
 
-**In a control** (δa, δe or δr, deg) at fixed C_W: the same unknowns and residual, lam = the
-control / 10 deg (so that a unit of arclength is about 10 deg). **In thrust** at fixed
-controls with the speed free: unknowns
-x = (v, α, β, p̂, q̂, r̂, δ_lc, δ_l, θ, φ) of the complete model made nondimensional with a
-reference speed V_ref (C_W,ref = mg/(½ρV_ref²S), h and k̂ at V_ref), residual
-``eom.rhs(static_lef(P_ref), x, C_T = T/(½ρV_ref²S))``, lam = T / T_max.
+**Thrust family** (the thrust, or a control/aircraft setting with ``hold = "thrust"``): the
+speed is free. Unknowns x = (v, α, β, p̂, q̂, r̂, δ_lc, δ_l, θ, φ) of the complete model made
+nondimensional with a reference speed V_ref (C_W,ref = mg/(½ρV_ref²S), h and k̂ at V_ref),
+residual ``eom.rhs(groups(θ, V_ref), x, C_T = T/(½ρV_ref²S))``.
 
 Every point is reported at its own speed V_e (v = 1): state (N, 10), C_W, C_T = T/(½ρV_e²S),
 T = m g C_T / C_W (N; at C_W = 0 the limit, ±inf, or NaN when C_T = 0), V_e = √(mg/(½ρSC_W))
-(+inf at C_W = 0). Eigenvalues are those of the complete 10th-order model, Eqs. (1)–(8),
-linearised at fixed C_T with the real LEF times k̂ = k·2V_e/c̄, in units of t̂ = t·2V_e/c̄.
-The Eq. (7) rows are linearised in the rate form k̂1/k̂3 = k1/k3, 1/k̂ = c̄/(2V_e k), which is
-the same for C_W > 0 and has the finite limit (frozen flap) at C_W = 0.
+(+inf at C_W = 0), |ω| (rad/s). Eigenvalues are those of the complete 10th-order model,
+Eqs. (1)–(8), linearised at fixed C_T with the real LEF times k̂ = k·2V_e/c̄, in units of
+t̂ = t·2V_e/c̄ and in 1/s (NaN at V_e = ∞). The Eq. (7) rows are linearised in the rate form
+k̂1/k̂3 = k1/k3, 1/k̂ = c̄/(2V_e k), which is the same for C_W > 0 and has the finite limit
+(frozen flap) at C_W = 0.
 
-A zero eigenvalue of that model on a C_W or control branch is a fold in *thrust* (the
+A zero eigenvalue of that model on a speed-family branch is a fold in *thrust* (the
 physical curve of equilibria turns in T), not a singularity of the continuation system, so
 the core's branch-point test (which assumes eigenvalues of ∂f/∂z) is switched off there;
 such crossings are reported as ``thrust_fold`` between points, "not located" (state and
-parameter interpolated linearly on Re μ; detail: Re μ at both ends). On thrust branches
-they are the core's folds. Hopf points are those of the complete model, located by the core.
+parameter interpolated linearly on Re μ; detail: Re μ at both ends). On thrust-family
+branches they are the core's folds and branch points. Hopf points are those of the
+complete model, located by the core.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -44,6 +52,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
+from eqscan.continuation.aircraft_parameters import (CONTROLS, PARAMETERS, THETA_INDEX,
+                                                     V_E_SCALE_MPS, ParameterSpec, air,
+                                                     check_range, controls_of, parameter_spec,
+                                                     static_groups, theta_vector)
 from eqscan.continuation.arclength import continue_branch
 from eqscan.continuation.branch import Branch, EndStatus
 from eqscan.continuation.settings import ContinuationSettings
@@ -52,14 +64,13 @@ from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft, NondimParams
 from eqscan.model.eom import Controls, rhs, rhs_speed_balanced, static_lef, vertical_axis_attitude
 
-PARAMETERS = ("C_W", "da_deg", "de_deg", "dr_deg", "thrust_N")
-PARAMETER_UNITS = {"C_W": "1", "da_deg": "deg", "de_deg": "deg", "dr_deg": "deg", "thrust_N": "N"}
-PARAMETER_LAM = {"C_W": "sqrt(C_W)", "da_deg": "da_deg / 10", "de_deg": "de_deg / 10",
-                 "dr_deg": "dr_deg / 10", "thrust_N": "thrust_N / T_max_N"}
+START_KINDS = ("scan", "multistart", "branch", "state")
+HOLDS = ("speed", "thrust")
 CONTROL_LAM_DEG = 10.0      # a control's continuation variable is δ / (10 deg): O(1) per step
 #: Scales of z = (α, β, p̂, q̂, r̂, δ_lc, δ_l, θ, φ) in the arclength norm.
 Z_SCALE = np.array([0.1, 0.1, 0.01, 0.01, 0.01, 10.0, 10.0, 0.5, 0.5])
-X_SCALE = np.concatenate([[0.1], Z_SCALE])   # thrust continuation: v first
+X_SCALE = np.concatenate([[0.1], Z_SCALE])   # thrust family: v first
+_THRUST, _INV_V = THETA_INDEX["thrust_N"], THETA_INDEX["inv_V_spm"]
 
 
 def _default_core() -> ContinuationSettings:
@@ -71,77 +82,141 @@ class EquilibriumContinuationSettings:
     """Continuation of the aircraft's equilibria in one parameter (see the module docstring).
 
     The lam bounds of ``continuation`` are replaced by those derived here: the parameter
-    bounds ``param_min``/``param_max`` in the parameter's units (a control: the C_W of the
-    start is held) and, for C_W, V_e ≥ V_min as a bound on √C_W. A point is
-    *feasible* when V_min ≤ V_e ≤ V_max and T_min ≤ T ≤ T_max (T window as fractions of
-    ``Aircraft.T_max_N``). With ``stop_on_leaving`` the branch ends at the first point that
-    leaves the feasible set after having been in it (a C_W branch starts at V_e = ∞, T = ±∞).
+    bounds ``param_min``/``param_max`` in the parameter's units (unset: the parameter's
+    default range, :func:`parameter_spec`) and, for C_W, V_e ≥ V_min as a bound on √C_W. A
+    point is *feasible* when V_min ≤ V_e ≤ V_max and T_min ≤ T ≤ T_max (T window as
+    fractions of ``Aircraft.T_max_N``). With ``stop_on_leaving`` the branch ends at the first
+    point that leaves the feasible set after having been in it (a C_W branch starts at
+    V_e = ∞, T = ±∞). The ``start*`` keys say where the study takes the start equilibria
+    from (:mod:`eqscan.continuation.f16_starts`); ``runs`` lists further continuations, each
+    a table of these same keys.
     """
 
     parameter: str = setting("C_W", choices=PARAMETERS, doc="continuation parameter")
-    param_min: float = setting(0.0, doc="lower bound of the parameter (its units)")
-    param_max: float = setting(2.0, doc="upper bound of the parameter (its units)")
+    param_min: float | None = setting(None, doc="lower bound of the parameter (its units); "
+                                                "none: the parameter's default range")
+    param_max: float | None = setting(None, doc="upper bound of the parameter (its units)")
+    hold: str = setting("speed", choices=HOLDS,
+                        doc="a control or aircraft parameter at fixed speed or at fixed thrust")
+    both_directions: bool = setting(True, doc="continue both ways from the start")
     V_min_mps: float = setting(60.0, lo=1.0, unit="m/s", doc="lowest speed (C_W: a bound)")
     V_max_mps: float = setting(204.0, lo=1.0, unit="m/s", doc="highest feasible speed (M 0.6)")
     T_min_frac: float = setting(0.0, lo=-10.0, hi=10.0, doc="lowest feasible T / T_max")
     T_max_frac: float = setting(1.0, lo=-10.0, hi=10.0, doc="highest feasible T / T_max")
     stop_on_leaving: bool = setting(True, doc="end when the branch leaves the feasible set")
     reference_speed_mps: float = setting(0.0, lo=0.0, unit="m/s",
-                                         doc="thrust continuation: V_ref (0: the start's V_e)")
+                                         doc="thrust family: V_ref (0: the start's V_e)")
+    start: str = setting("scan", choices=START_KINDS, doc="where the start equilibria come from")
+    start_V_e_mps: float = setting(0.0, lo=0.0, unit="m/s",
+                                   doc="scan: complete model at this V_e (0: at start_thrust_frac);"
+                                       " state: the state's V_e")
+    start_thrust_frac: float = setting(0.2, lo=-10.0, hi=10.0,
+                                       doc="scan (start_V_e_mps = 0): at T = this x T_max")
+    start_file: str = setting("", doc="multistart/branch/state: file ('': this run's results)")
+    start_label: str = setting("", doc="branch: its label; scan: one seed ('': every seed)")
+    start_point: int = setting(-1, doc="branch: point index (negative: from the end)")
+    start_cluster: int = setting(-1, lo=-1, doc="multistart: cluster index (-1: every one)")
+    start_state: tuple[float, ...] = setting((), doc="state: (v=1, alpha, beta rad, p, q, r hat, "
+                                                     "lef_cmd, lef deg, theta, phi rad); 8 "
+                                                     "values: without the flap (at equilibrium)")
+    start_residual_max: float = setting(1e-6, lo=0.0, doc="max |f| of a start (else an error)")
+    name: str = setting("", doc="label prefix of the branches (default: the parameter)")
     arclength: ContinuationSettings = field(default_factory=_default_core)
+    runs: tuple[EquilibriumContinuationSettings, ...] = setting(
+        (), doc="further continuations ([[continuation.runs]] tables of these keys)")
 
     def __post_init__(self) -> None:
         check_settings(self, "equilibrium.")
-        if not self.param_min < self.param_max:
-            raise ConfigError(f"equilibrium.param_min = {self.param_min!r}: must be below "
-                              f"param_max = {self.param_max!r}")
-        if self.parameter == "C_W" and self.param_min < 0:
-            raise ConfigError(f"equilibrium.param_min = {self.param_min!r}: C_W must be >= 0")
+        lo, hi = self.param_min, self.param_max
+        if lo is not None and hi is not None and not lo < hi:
+            raise ConfigError(f"equilibrium.param_min = {lo!r}: must be below "
+                              f"param_max = {hi!r}")
+        if self.parameter == "C_W" and lo is not None and lo < 0:
+            raise ConfigError(f"equilibrium.param_min = {lo!r}: C_W must be >= 0")
+        check_range(self.parameter, lo, hi, "equilibrium")
         if not self.V_min_mps < self.V_max_mps:
             raise ConfigError(f"equilibrium.V_min_mps = {self.V_min_mps!r}: must be below "
                               f"V_max_mps = {self.V_max_mps!r}")
         if not self.T_min_frac < self.T_max_frac:
             raise ConfigError(f"equilibrium.T_min_frac = {self.T_min_frac!r}: must be below "
                               f"T_max_frac = {self.T_max_frac!r}")
+        self._check_start()
+        if any(r.runs for r in self.runs):
+            raise ConfigError("equilibrium.runs: a run cannot hold runs of its own")
+
+    def _check_start(self) -> None:
+        if len(self.start_state) not in (0, 8, 10):
+            raise ConfigError(f"equilibrium.start_state = {list(self.start_state)!r}: expected "
+                              f"10 values (or 8 without the flap), got {len(self.start_state)}")
+        if self.start == "state" and not self.start_file and not (
+                self.start_state and self.start_V_e_mps > 0):
+            raise ConfigError("equilibrium.start = 'state': give start_state and start_V_e_mps "
+                              "> 0, or start_file")
+        if self.start == "branch" and not self.start_label:
+            raise ConfigError("equilibrium.start = 'branch': start_label (the branch) is empty")
+        if self.parameter == "C_W" and self.start == "scan" and self.hold != "speed":
+            raise ConfigError("equilibrium.hold = 'thrust': C_W is a speed parameter")
+
+    def spec(self, aircraft: Aircraft) -> ParameterSpec:
+        return parameter_spec(self.parameter, aircraft)
+
+    def range(self, aircraft: Aircraft) -> tuple[float, float]:
+        """(param_min, param_max) with unset ends from the parameter's default range."""
+        lo, hi = self.spec(aircraft).default_range
+        lo = lo if self.param_min is None else self.param_min
+        hi = hi if self.param_max is None else self.param_max
+        if not lo < hi:
+            raise ConfigError(f"equilibrium.param_min/param_max: the range of {self.parameter} "
+                              f"resolves to [{lo!r}, {hi!r}]; set both ends")
+        return lo, hi
+
+    @property
+    def is_paper_stage(self) -> bool:
+        """The paper's C_W continuation from the zero-gravity seeds of the scan."""
+        return self.parameter == "C_W" and self.start == "scan"
 
 
 # ------------------------------------------------------------------ jitted model functions
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
-class _Ctx9:
-    """Traced data of the 9-unknown problem (C_W or a control as lam).
+class _Ctx:
+    """Traced data: θ = θ₀ + lam·dθ and the family's switches (0./1.).
 
-    sigma = cw_weight lam + (1 − cw_weight) sigma_fixed, C_W = σ², h = h(C_W=1) σ;
-    controls u = u_deg + lam u_dir.
+    ``cw_mode``: lam = √C_W; ``v_mode``: lam = V_e / 20 m/s; else (speed family) V_e is
+    1/θ[inv_V]. ``isa``: density from ISA at θ[altitude_m]. ``V_ref_mps``: thrust family.
     """
 
     aero: AeroModel
-    P1: NondimParams            # groups at C_W = 1
-    lef_s: jax.Array            # (k1, k3, k6) in s
-    inv_t1: jax.Array           # c̄ / (2 V_e(C_W = 1)), s
-    u_deg: jax.Array            # (3,)
-    u_dir: jax.Array            # (3,)
-    cw_weight: jax.Array
-    sigma_fixed: jax.Array
+    theta0: jax.Array
+    dtheta: jax.Array
+    isa: jax.Array
+    cw_mode: jax.Array
+    v_mode: jax.Array
+    V_ref_mps: jax.Array
 
 
-def _groups9(c: _Ctx9, lam):
-    sigma = c.cw_weight * lam + (1.0 - c.cw_weight) * c.sigma_fixed
-    u = c.u_deg + lam * c.u_dir
-    P = dataclasses.replace(c.P1, h=c.P1.h * sigma, C_W=sigma**2)
-    return P, sigma, Controls(u[0], u[1], u[2])
+def _sigma(lam, theta, c: _Ctx, V1, xp):
+    """√C_W of the speed family (module docstring); ``xp`` is numpy or jax.numpy."""
+    by_speed = V1 / xp.where(c.v_mode > 0, lam * V_E_SCALE_MPS, 1.0)
+    return xp.where(c.cw_mode > 0, lam, xp.where(c.v_mode > 0, by_speed, V1 * theta[_INV_V]))
 
 
-def _residual9(z, lam, c: _Ctx9):
+def _speed_point(lam, c: _Ctx):
+    theta = c.theta0 + lam * c.dtheta
+    V1 = air(theta, c.isa)[3]
+    P, inv_t, lef_s = static_groups(theta, _sigma(lam, theta, c, V1, jnp), c.isa)
+    return P, inv_t, lef_s, Controls(*controls_of(theta))
+
+
+def _residual_speed(z, lam, c: _Ctx):
     """Rows 1..9 of the speed-balanced complete model at v = 1 (module docstring)."""
-    P, _, u = _groups9(c, lam)
-    f, _ = rhs_speed_balanced(c.aero, static_lef(P), jnp.concatenate([jnp.ones(1), z]), u)
-    return f[1:]
+    P, _, _, u = _speed_point(lam, c)
+    return rhs_speed_balanced(c.aero, P, jnp.concatenate([jnp.ones(1), z]), u)[0][1:]
 
 
-def _thrust_coefficient9(z, lam, c: _Ctx9):
-    P, _, u = _groups9(c, lam)
-    return rhs_speed_balanced(c.aero, static_lef(P), jnp.concatenate([jnp.ones(1), z]), u)[1]
+def _thrust_coefficient_speed(z, lam, c: _Ctx):
+    P, _, _, u = _speed_point(lam, c)
+    return rhs_speed_balanced(c.aero, P, jnp.concatenate([jnp.ones(1), z]), u)[1]
 
 
 def _lef_rows(P: NondimParams, lef_s, inv_t, d_alpha_dot):
@@ -160,39 +235,39 @@ def _complete_eigenvalues(aero, P, lef_s, inv_t, x, u, C_T):
     return jnp.linalg.eigvals(jac.at[6].set(cmd).at[7].set(flap))
 
 
-def _eigenvalues9(z, lam, c: _Ctx9):
-    P, sigma, u = _groups9(c, lam)
+def _eigenvalues_speed(z, lam, c: _Ctx):
+    P, inv_t, lef_s, u = _speed_point(lam, c)
     x = jnp.concatenate([jnp.ones(1), z])
-    C_T = rhs_speed_balanced(c.aero, static_lef(P), x, u)[1]
-    return _complete_eigenvalues(c.aero, P, c.lef_s, c.inv_t1 * sigma, x, u, C_T)
+    C_T = rhs_speed_balanced(c.aero, P, x, u)[1]
+    return _complete_eigenvalues(c.aero, P, lef_s, inv_t, x, u, C_T)
 
 
-@jax.tree_util.register_dataclass
-@dataclass(frozen=True)
-class _CtxT:
-    """Traced data of the thrust problem: groups at V_ref, C_T = lam · CT_per_lam."""
-
-    aero: AeroModel
-    P_ref: NondimParams
-    lef_s: jax.Array
-    inv_t_ref: jax.Array
-    u_deg: jax.Array
-    CT_per_lam: jax.Array
+def _thrust_point(lam, c: _Ctx):
+    """Groups at V_ref and C_T = T / (½ρV_ref²S) of the thrust family."""
+    theta = c.theta0 + lam * c.dtheta
+    rho, S, _, V1 = air(theta, c.isa)
+    P, inv_t, lef_s = static_groups(theta, V1 / c.V_ref_mps, c.isa)
+    C_T = theta[_THRUST] / (0.5 * rho * c.V_ref_mps**2 * S)
+    return P, inv_t, lef_s, Controls(*controls_of(theta)), C_T
 
 
-def _residualT(x, lam, c: _CtxT):
-    u = Controls(c.u_deg[0], c.u_deg[1], c.u_deg[2])
-    return rhs(c.aero, static_lef(c.P_ref), x, u, lam * c.CT_per_lam)
+def _residual_thrust(x, lam, c: _Ctx):
+    P, _, _, u, C_T = _thrust_point(lam, c)
+    return rhs(c.aero, P, x, u, C_T)
 
 
-def _eigenvaluesT(x, lam, c: _CtxT):
+def _eigenvalues_thrust(x, lam, c: _Ctx):
     """In units of t̂ at the point's own speed v V_ref: the V_ref ones divided by v."""
-    u = Controls(c.u_deg[0], c.u_deg[1], c.u_deg[2])
-    ev = _complete_eigenvalues(c.aero, c.P_ref, c.lef_s, c.inv_t_ref, x, u, lam * c.CT_per_lam)
-    return ev / x[0]
+    P, inv_t, lef_s, u, C_T = _thrust_point(lam, c)
+    return _complete_eigenvalues(c.aero, P, lef_s, inv_t, x, u, C_T) / x[0]
 
 
-_thrust_coefficient9_jit = jax.jit(_thrust_coefficient9)
+_thrust_coefficient_jit = jax.jit(_thrust_coefficient_speed)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _max_residual(f, x, lam, c):
+    return jnp.max(jnp.abs(f(x, lam, c)))
 
 
 # ------------------------------------------------------------------ results
@@ -219,15 +294,17 @@ class EquilibriumSpecialPoint:
 
 @dataclass(frozen=True)
 class EquilibriumBranch:
-    """One continued branch: the core :class:`Branch` (in lam, see ``PARAMETER_LAM``) and columns.
+    """One continued branch: the core :class:`Branch` (in lam, see ``lam_definition``) and columns.
 
     ``state`` (N, 10) is (v = 1, α rad, β rad, p̂, q̂, r̂, δ_lc deg, δ_l deg, θ rad, φ rad) at
     each point's own V_e; ``controls_deg`` (N, 3); ``parameter_value`` in
-    ``PARAMETER_UNITS[parameter]``; eigenvalues and stability are ``branch.eigenvalues``,
-    ``branch.n_unstable``, ``branch.stable``. ``T_max_N`` is the aircraft's maximum thrust
-    (the feasible window is relative to it). ``gamma_rad`` is the flight-path angle (> 0
-    climbing: an ascending helix). ``reference_speed_mps`` is V_ref of a thrust
-    continuation (NaN otherwise).
+    ``parameter_units``; eigenvalues and stability are ``branch.eigenvalues`` (1/t̂),
+    ``eigenvalues_per_s`` (1/s), ``branch.n_unstable``, ``branch.stable``. ``T_max_N`` is
+    the aircraft's maximum thrust (the feasible window is relative to it). ``gamma_rad`` is
+    the flight-path angle (> 0 climbing: an ascending helix), ``omega_radps`` the rotation
+    rate |ω|. ``reference_speed_mps`` is V_ref of a thrust-family continuation (NaN
+    otherwise); ``hold`` what stayed fixed ("speed", "thrust"); ``start`` a description of
+    the start equilibrium.
     """
 
     label: str
@@ -247,6 +324,12 @@ class EquilibriumBranch:
     end_reason: str
     T_max_N: float
     reference_speed_mps: float = math.nan
+    parameter_units: str = "1"
+    lam_definition: str = ""
+    hold: str = "speed"
+    start: str = ""
+    omega_radps: np.ndarray | None = None
+    eigenvalues_per_s: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.branch)
@@ -262,6 +345,19 @@ class EquilibriumBranch:
 
     def special_of(self, kind: str) -> tuple[EquilibriumSpecialPoint, ...]:
         return tuple(p for p in self.special if p.kind == kind)
+
+
+@dataclass(frozen=True)
+class EquilibriumStart:
+    """An equilibrium to continue from: ``state`` (10,) at its own V_e (v = 1) at ``C_W``
+    (0: zero gravity), controls ``u_deg`` (3,), and where it came from (``description``)."""
+
+    state: np.ndarray
+    C_W: float
+    u_deg: np.ndarray
+    description: str = ""
+    label: str = ""
+    seed_index: int = -1
 
 
 # ------------------------------------------------------------------ host side
@@ -283,13 +379,13 @@ class EquilibriumProblem:
 
     def thrust_N(self, C_T: float, C_W: float) -> float:
         """T = m g C_T / C_W; at C_W = 0 its limit sign(C_T)·∞ (NaN when C_T = 0)."""
-        if C_W == 0:
-            return math.copysign(math.inf, C_T) if C_T != 0 else math.nan
-        return self.weight_N * C_T / C_W
+        return _thrust_N(self.weight_N, C_T, C_W)
 
-    def lef_s(self) -> jax.Array:
-        ac = self.aircraft
-        return jnp.array([ac.lef_k1_s, ac.lef_k3_s, ac.lef_k6_s])
+
+def _thrust_N(weight_N: float, C_T: float, C_W: float) -> float:
+    if C_W == 0:
+        return math.copysign(math.inf, C_T) if C_T != 0 else math.nan
+    return weight_N * C_T / C_W
 
 
 def make_problem(aero: AeroModel, aircraft: Aircraft) -> EquilibriumProblem:
@@ -356,7 +452,7 @@ class _Formulation:
 
     f: object
     eig_fn: object
-    ctx: object
+    ctx: _Ctx
     x_scale: np.ndarray
     x0: np.ndarray
     lam0: float
@@ -364,76 +460,149 @@ class _Formulation:
     lam_max: float
     lam_max_note: str
     describe: object            # (x, lam) -> dict of the columns of one point
-    kind: str                   # "C_W", "control" or "thrust"
+    kind: str                   # "C_W", "speed" or "thrust"
+    spec: ParameterSpec
     reference_speed_mps: float = math.nan
 
 
-def _ctx9(pb: EquilibriumProblem, u, u_dir, weight: float, sigma_fixed: float) -> _Ctx9:
-    return _Ctx9(pb.aero, pb.P1, pb.lef_s(), _f64(pb.aircraft.cbar_m / (2 * pb.V1_mps)),
-                 _f64(u), _f64(u_dir), _f64(weight), _f64(sigma_fixed))
+def _ctx(aero, theta0, dtheta, isa=0.0, cw=0.0, vm=0.0, V_ref=1.0) -> _Ctx:
+    return _Ctx(aero, _f64(theta0), _f64(dtheta), _f64(isa), _f64(cw), _f64(vm), _f64(V_ref))
 
 
-def _thrust_at(pb: EquilibriumProblem, state, C_W: float, u_deg) -> float:
-    """T (N) that holds v̇ = 0 at the state (10,), v = 1, at C_W > 0."""
-    ctx = _ctx9(pb, u_deg, np.zeros(3), 0.0, math.sqrt(C_W))
-    C_T = float(_thrust_coefficient9_jit(_f64(state[1:]), _f64(0.0), ctx))
-    return pb.thrust_N(C_T, C_W)
+def _host(c: _Ctx) -> _Ctx:
+    """The same context with numpy leaves (host-side columns, :func:`_sigma` with numpy)."""
+    return dataclasses.replace(c, **{k: np.asarray(getattr(c, k)) for k in
+                                     ("theta0", "dtheta", "isa", "cw_mode", "v_mode", "V_ref_mps")})
 
 
-def _formulation9(pb: EquilibriumProblem, state, C_W: float, u_deg, s) -> _Formulation:
-    """C_W (lam = √C_W) or a control (lam = deg / 10, C_W fixed): z = state[1:], v = 1."""
-    u = np.array(u_deg, dtype=float)
-    u_dir = np.zeros(3)
-    if s.parameter == "C_W":
-        weight, sigma_fixed, lam0 = 1.0, 0.0, math.sqrt(C_W)
-        sigma_v = pb.V1_mps / s.V_min_mps
-        lam_min, lam_max = math.sqrt(s.param_min), min(math.sqrt(s.param_max), sigma_v)
-        note = f"V_e = V_min = {s.V_min_mps:g} m/s" if sigma_v < math.sqrt(s.param_max) else ""
-    else:
-        i = ("da_deg", "de_deg", "dr_deg").index(s.parameter)
-        weight, sigma_fixed, lam0 = 0.0, math.sqrt(C_W), float(u[i]) / CONTROL_LAM_DEG
-        u[i], u_dir[i] = 0.0, CONTROL_LAM_DEG
-        lam_min, lam_max = s.param_min / CONTROL_LAM_DEG, s.param_max / CONTROL_LAM_DEG
-        note = ""
-    ctx = _ctx9(pb, u, u_dir, weight, sigma_fixed)
+def _own_columns(theta, state, V_e: float) -> dict:
+    """|ω| (rad/s) and 2V_e/c̄ (1/s per 1/t̂) of a state at its own speed V_e."""
+    b, c = theta[THETA_INDEX["b_m"]], theta[THETA_INDEX["cbar_m"]]
+    rates = np.array([state[3] / b, state[4] / c, state[5] / b])
+    omega = 2 * V_e * float(np.linalg.norm(rates)) if math.isfinite(V_e) else (
+        math.inf if np.any(rates) else 0.0)
+    return {"omega_radps": omega, "per_s": 2 * V_e / c if math.isfinite(V_e) else math.nan}
+
+
+def _speed_describe(c: _Ctx, spec: ParameterSpec):
+    hc = _host(c)
 
     def describe(z, lam):
-        C_T = float(_thrust_coefficient9_jit(_f64(z), _f64(lam), ctx))
-        C_W_pt = (weight * lam + (1 - weight) * sigma_fixed) ** 2
-        param = lam**2 if weight else lam * CONTROL_LAM_DEG
-        return dict(parameter=param, state=np.concatenate([[1.0], z]),
-                    controls=u + lam * u_dir, C_W=C_W_pt, C_T=C_T,
-                    T_N=pb.thrust_N(C_T, C_W_pt), V_e_mps=pb.speed_mps(C_W_pt))
-    return _Formulation(_residual9, _eigenvalues9, ctx, Z_SCALE, np.asarray(state[1:], float),
-                        lam0, lam_min, lam_max, note, describe,
-                        "C_W" if s.parameter == "C_W" else "control")
+        theta = hc.theta0 + lam * hc.dtheta
+        _, _, W, V1 = air(theta, hc.isa)
+        sigma = float(_sigma(lam, theta, hc, V1, np))
+        C_W = sigma**2
+        V_e = math.inf if sigma == 0 else float(V1) / sigma
+        C_T = float(_thrust_coefficient_jit(_f64(z), _f64(lam), c))
+        state = np.concatenate([[1.0], z])
+        return dict(parameter=spec.value(lam), state=state, controls=theta[[THETA_INDEX[n]
+                    for n in CONTROLS]], C_W=C_W, C_T=C_T, T_N=_thrust_N(float(W), C_T, C_W),
+                    V_e_mps=V_e, **_own_columns(theta, state, V_e))
+    return describe
 
 
-def _formulation_thrust(pb: EquilibriumProblem, state, C_W: float, u_deg, s) -> _Formulation:
-    """lam = T / T_max, x = (v, α, …, φ) nondimensional with V_ref (module docstring)."""
-    if not C_W > 0:
-        raise ValueError(f"C_W = {C_W!r}: a thrust continuation needs a start with C_W > 0")
-    ac, T_max = pb.aircraft, pb.aircraft.T_max_N
-    T0 = _thrust_at(pb, state, C_W, u_deg)
-    V_e = pb.speed_mps(C_W)
-    V_ref = s.reference_speed_mps or V_e
-    ratio = V_e / V_ref
-    x0 = np.array(state, dtype=float)
-    x0[0] *= ratio
-    x0[3:6] *= ratio
-    C_W_ref = float(ac.CW_from_speed(V_ref))
-    CT_per_lam = T_max * C_W_ref / ac.weight_N           # T_max / (½ρV_ref²S)
-    ctx = _CtxT(pb.aero, ac.nondim(C_W_ref), pb.lef_s(), _f64(ac.cbar_m / (2 * V_ref)),
-                _f64(u_deg), _f64(CT_per_lam))
-    u = np.asarray(u_deg, dtype=float)
+def _thrust_describe(c: _Ctx, spec: ParameterSpec):
+    hc = _host(c)
+    V_ref = float(hc.V_ref_mps)
 
     def describe(x, lam):
+        theta = hc.theta0 + lam * hc.dtheta
+        rho, S, _, V1 = air(theta, hc.isa)
         v = float(x[0])
         own = np.concatenate([[1.0], x[1:3], np.asarray(x[3:6]) / v, x[6:]])
-        return dict(parameter=lam * T_max, state=own, controls=u, C_W=C_W_ref / v**2,
-                    C_T=CT_per_lam * lam / v**2, T_N=lam * T_max, V_e_mps=v * V_ref)
-    return _Formulation(_residualT, _eigenvaluesT, ctx, X_SCALE, x0, T0 / T_max,
-                        s.param_min / T_max, s.param_max / T_max, "", describe, "thrust", V_ref)
+        T = float(theta[_THRUST])
+        return dict(parameter=spec.value(lam), state=own,
+                    controls=theta[[THETA_INDEX[n] for n in CONTROLS]],
+                    C_W=float((V1 / V_ref) ** 2) / v**2,
+                    C_T=T / (0.5 * rho * V_ref**2 * S) / v**2, T_N=T, V_e_mps=v * V_ref,
+                    **_own_columns(theta, own, v * V_ref))
+    return describe
+
+
+def _theta_start(pb: EquilibriumProblem, start: EquilibriumStart, spec: ParameterSpec):
+    """θ₀, dθ, lam₀ and isa of the start; the parameter's own entry moves with lam."""
+    theta0 = np.array(theta_vector(pb.aircraft, start.u_deg, 0.0, pb.speed_mps(start.C_W)))
+    dtheta = np.zeros_like(theta0)
+    isa = 0.0
+    if spec.name == "altitude_m":
+        if pb.aircraft.density_kgm3 > 0:
+            raise ConfigError(f"continuation.parameter = 'altitude_m' needs aircraft."
+                              f"density_kgm3 = 0 (ISA), got {pb.aircraft.density_kgm3!r}")
+        isa = 1.0
+    lam0 = spec.lam(start.C_W) if spec.name == "C_W" else math.nan
+    if spec.name == "V_e_mps":
+        lam0 = spec.lam(pb.speed_mps(start.C_W))
+    if spec.name in THETA_INDEX:
+        i = THETA_INDEX[spec.name]
+        if spec.name == "thrust_N":
+            theta0[i] = _start_thrust(pb, start)
+        lam0, theta0[i], dtheta[i] = spec.lam(theta0[i]), 0.0, spec.lam_scale
+    return theta0, dtheta, lam0, isa
+
+
+def _start_thrust(pb: EquilibriumProblem, start: EquilibriumStart) -> float:
+    """T (N) that holds v̇ = 0 at the start (speed family at dθ = 0)."""
+    theta0 = theta_vector(pb.aircraft, start.u_deg, 0.0, pb.speed_mps(start.C_W))
+    c = _ctx(pb.aero, theta0, np.zeros(len(theta0)))
+    C_T = float(_thrust_coefficient_jit(_f64(start.state[1:]), _f64(0.0), c))
+    return pb.thrust_N(C_T, start.C_W)
+
+
+def _lam_bounds(pb, spec: ParameterSpec, s: EquilibriumContinuationSettings):
+    lo, hi = s.range(pb.aircraft)
+    lam_min, lam_max, note = spec.lam(lo), spec.lam(hi), ""
+    if spec.name == "C_W":
+        sigma_v = pb.V1_mps / s.V_min_mps
+        if sigma_v < lam_max:
+            lam_max, note = sigma_v, f"V_e = V_min = {s.V_min_mps:g} m/s"
+    return lam_min, lam_max, note
+
+
+def _is_thrust_family(spec: ParameterSpec, s: EquilibriumContinuationSettings) -> bool:
+    return spec.kind == "thrust" or (spec.kind in ("control", "aircraft") and s.hold == "thrust")
+
+
+def _formulation(pb: EquilibriumProblem, start: EquilibriumStart,
+                 s: EquilibriumContinuationSettings) -> _Formulation:
+    """The family, kernels, θ and start of ``s.parameter`` from ``start`` (module docstring)."""
+    spec = s.spec(pb.aircraft)
+    if _is_thrust_family(spec, s) and not start.C_W > 0:
+        raise ConfigError(f"C_W = {start.C_W!r}: a continuation at fixed thrust needs a start "
+                          f"with C_W > 0 (finite speed)")
+    theta0, dtheta, lam0, isa = _theta_start(pb, start, spec)
+    lam_min, lam_max, note = _lam_bounds(pb, spec, s)
+    state = np.asarray(start.state, dtype=float)
+    if not _is_thrust_family(spec, s):
+        c = _ctx(pb.aero, theta0, dtheta, isa, float(spec.name == "C_W"),
+                 float(spec.name == "V_e_mps"))
+        return _Formulation(_residual_speed, _eigenvalues_speed, c, Z_SCALE, state[1:], lam0,
+                            lam_min, lam_max, note, _speed_describe(c, spec),
+                            "C_W" if spec.name == "C_W" else "speed", spec)
+    if spec.name != "thrust_N":
+        theta0[_THRUST] = _start_thrust(pb, start)
+    V_e = pb.speed_mps(start.C_W)
+    V_ref = s.reference_speed_mps or V_e
+    x0 = state.copy()
+    x0[0] *= V_e / V_ref
+    x0[3:6] *= V_e / V_ref
+    c = _ctx(pb.aero, theta0, dtheta, isa, V_ref=V_ref)
+    return _Formulation(_residual_thrust, _eigenvalues_thrust, c, X_SCALE, x0, lam0, lam_min,
+                        lam_max, "", _thrust_describe(c, spec), "thrust", spec, V_ref)
+
+
+def check_start(form: _Formulation, s: EquilibriumContinuationSettings, what: str) -> float:
+    """max |f| at the start; a ConfigError naming it when above ``start_residual_max``."""
+    r = float(_max_residual(form.f, _f64(form.x0), _f64(form.lam0), form.ctx))
+    if not r <= s.start_residual_max:
+        raise ConfigError(f"{what}: not an equilibrium, max |f| = {r:.3g} > "
+                          f"continuation.start_residual_max = {s.start_residual_max:g} "
+                          f"(at {s.parameter} = {form.spec.value(form.lam0):.6g})")
+    if not form.lam_min <= form.lam0 <= form.lam_max:
+        lo, hi = form.spec.value(form.lam_min), form.spec.value(form.lam_max)
+        raise ConfigError(f"{what}: start {s.parameter} = {form.spec.value(form.lam0)!r} "
+                          f"outside continuation.param_min/param_max = [{lo!r}, {hi!r}]"
+                          + (f" ({form.lam_max_note})" if form.lam_max_note else ""))
+    return r
 
 
 # ------------------------------------------------------------------ running
@@ -500,20 +669,54 @@ def _order(p: EquilibriumSpecialPoint) -> tuple:
     return (p.index + (0.5 if p.kind in _INTERVAL else 0.0), p.detail.get("s", 0.0))
 
 
-def _run(pb: EquilibriumProblem, form: _Formulation, s: EquilibriumContinuationSettings,
-         label: str, seed_index: int) -> EquilibriumBranch:
-    core = dataclasses.replace(
-        s.arclength, lam_min=form.lam_min, lam_max=form.lam_max,
+def _core_settings(form: _Formulation, s: EquilibriumContinuationSettings, direction: int):
+    return dataclasses.replace(
+        s.arclength, lam_min=form.lam_min, lam_max=form.lam_max, direction=direction,
         detect_branch_points=s.arclength.detect_branch_points and form.kind == "thrust")
-    if not form.lam_min <= form.lam0 <= form.lam_max:
-        raise ValueError(f"start {s.parameter} = {form.describe(form.x0, form.lam0)['parameter']!r}"
-                         f" outside its bounds [{s.param_min!r}, {s.param_max!r}] "
-                         f"(or beyond V_e = V_min)")
+
+
+def _march(pb, form: _Formulation, s: EquilibriumContinuationSettings, direction: int) -> Branch:
+    """The core branch from the start in one direction (sign of dlam/ds)."""
     d0 = form.describe(form.x0, form.lam0)
     feasible, _ = _feasibility(s, pb.aircraft.T_max_N)
     stop = _stop_fn(s, pb.aircraft.T_max_N, form.describe, feasible(d0["V_e_mps"], d0["T_N"]))
-    b = continue_branch(form.f, form.x0, form.lam0, core, args=(form.ctx,), eig_fn=form.eig_fn,
-                        stop_fn=stop, x_scale=form.x_scale)
+    return continue_branch(form.f, form.x0, form.lam0, _core_settings(form, s, direction),
+                           args=(form.ctx,), eig_fn=form.eig_fn, stop_fn=stop,
+                           x_scale=form.x_scale)
+
+
+def _join(back: Branch, fwd: Branch) -> Branch:
+    """One branch from the far end of ``back`` through the common start to the end of ``fwd``.
+
+    ``back`` is reversed (:meth:`Branch.reversed`); its former start (now its last point)
+    is ``fwd``'s start, which keeps its "start" special point; its far end becomes "end"
+    (or stays "bound"). ``end_status`` is the forward one; the reason names both.
+    """
+    rb, n = back.reversed(), len(back)
+    cat = lambda a, b: np.concatenate([a, b[1:]])
+    kept = [p for p in rb.special if not (p.kind == "end" and p.index == n - 1)]
+    kept = [dataclasses.replace(p, kind="end") if p.kind == "start" else p for p in kept]
+    shifted = [dataclasses.replace(p, index=p.index + n - 1) for p in fwd.special]
+    columns = {k: cat(getattr(rb, k), getattr(fwd, k)) for k in
+               ("lam", "x", "tangent", "ds", "newton_iters", "residual", "step_status",
+                "n_unstable", "stable", "eigenvalues")}
+    return Branch(**columns, special=tuple(kept + shifted), end_status=fwd.end_status,
+                  end_reason=f"backward: {back.end_reason}; forward: {fwd.end_reason}")
+
+
+def _directions(form: _Formulation, s: EquilibriumContinuationSettings) -> list[int]:
+    """arclength.direction, then (both_directions) the other, unless the start is on its bound."""
+    first = s.arclength.direction
+    if not s.both_directions:
+        return [first]
+    leaves = {1: form.lam0 >= form.lam_max, -1: form.lam0 <= form.lam_min}
+    return [d for d in (first, -first) if not leaves[d]] or [first]
+
+
+def _assemble(pb, form: _Formulation, s: EquilibriumContinuationSettings, b: Branch,
+              label: str, seed_index: int, start: str) -> EquilibriumBranch:
+    """Physical columns and special points of the core branch ``b``."""
+    core = _core_settings(form, s, 1)
     rows = [form.describe(x, lam) for x, lam in zip(b.x, b.lam)]
     col = lambda key, shape=(): np.array([r[key] for r in rows], dtype=float).reshape(-1, *shape)
     special = [_physical_special(form, p) for p in b.special]
@@ -525,6 +728,7 @@ def _run(pb: EquilibriumProblem, form: _Formulation, s: EquilibriumContinuationS
     if b.end_status == EndStatus.LAM_MAX and form.lam_max_note:
         reason += f" ({form.lam_max_note})"
     V_e, T, state = col("V_e_mps"), col("T_N"), col("state", (10,))
+    feasible, _ = _feasibility(s, pb.aircraft.T_max_N)
     return EquilibriumBranch(
         label=label, seed_index=int(seed_index), parameter=s.parameter, branch=b,
         parameter_value=col("parameter"), state=state,
@@ -532,23 +736,46 @@ def _run(pb: EquilibriumProblem, form: _Formulation, s: EquilibriumContinuationS
         gamma_rad=flight_path_rad(state),
         feasible=np.array([feasible(v, t) for v, t in zip(V_e, T)], dtype=bool),
         special=tuple(sorted(special, key=_order)), end_reason=reason,
-        T_max_N=pb.aircraft.T_max_N, reference_speed_mps=form.reference_speed_mps)
+        T_max_N=pb.aircraft.T_max_N, reference_speed_mps=form.reference_speed_mps,
+        parameter_units=form.spec.units, lam_definition=form.spec.lam_definition,
+        hold="thrust" if form.kind == "thrust" else "speed", start=start,
+        omega_radps=col("omega_radps"),
+        eigenvalues_per_s=b.eigenvalues * col("per_s")[:, None])
+
+
+def continue_from(problem: EquilibriumProblem, start: EquilibriumStart,
+                  settings: EquilibriumContinuationSettings, *, label: str = "",
+                  seed_index: int | None = None) -> EquilibriumBranch:
+    """Continue the equilibrium ``start`` in ``settings.parameter``, both ways when
+    ``settings.both_directions`` (one branch through the start).
+
+    The start is checked first (:func:`check_start`: a ConfigError when max |f| exceeds
+    ``start_residual_max`` or its parameter value lies outside the range), then corrected by
+    Newton at its parameter value and continued.
+    """
+    form = _formulation(problem, start, settings)
+    check_start(form, settings, start.description or label or "start")
+    dirs = _directions(form, settings)
+    b = _march(problem, form, settings, dirs[0])
+    if len(dirs) == 2 and len(b):
+        b = _join(_march(problem, form, settings, dirs[1]), b)
+    return _assemble(problem, form, settings, b, label or start.label,
+                     start.seed_index if seed_index is None else seed_index, start.description)
 
 
 def continue_equilibrium(problem: EquilibriumProblem, state, C_W: float, u_deg,
                          settings: EquilibriumContinuationSettings, *, label: str = "",
                          seed_index: int = -1) -> EquilibriumBranch:
     """Continue the equilibrium ``state`` (10,) at ``C_W`` and controls ``u_deg`` (3,) in
-    ``settings.parameter``.
+    ``settings.parameter``, in one direction (``settings.arclength.direction``).
 
-    ``state`` = (v = 1, α, β, p̂, q̂, r̂, δ_lc, δ_l, θ, φ) at its own V_e (an approximate
-    equilibrium: it is corrected at the start value of the parameter first).
+    ``state`` = (v = 1, α, β, p̂, q̂, r̂, δ_lc, δ_l, θ, φ) at its own V_e (an equilibrium to
+    ``start_residual_max``: it is corrected at the start value of the parameter first).
     """
-    if settings.parameter == "thrust_N":
-        form = _formulation_thrust(problem, state, C_W, u_deg, settings)
-    else:
-        form = _formulation9(problem, np.asarray(state, float), C_W, u_deg, settings)
-    return _run(problem, form, settings, label, seed_index)
+    start = EquilibriumStart(np.asarray(state, float), float(C_W), np.asarray(u_deg, float),
+                             label=label, seed_index=seed_index)
+    one_way = dataclasses.replace(settings, both_directions=False)
+    return continue_from(problem, start, one_way, label=label, seed_index=seed_index)
 
 
 def continue_from_zero_gravity(problem: EquilibriumProblem, y7, u_deg,

@@ -3,7 +3,8 @@
 ::
 
     /continuation/branches/<label>     attrs: label, seed_index, parameter, parameter_units,
-                                       lam_definition, end_status (+ meaning), end_reason,
+                                       lam_definition, hold ("speed"/"thrust"), start
+                                       (description), end_status (+ meaning), end_reason,
                                        reference_speed_mps, T_max_N, n_points,
                                        eqscan_kind = "branch"
       point (point)                    dimension scale, point index along the branch
@@ -12,15 +13,17 @@
       v, alpha_rad, beta_rad, p_hat, q_hat, r_hat, lef_cmd_deg, lef_deg, theta_rad, phi_rad
                                        state at the point's own V_e (v = 1)
       da_deg, de_deg, dr_deg (point)   controls
-      C_W, C_T, T_N, V_e_mps, gamma_rad (point)
+      C_W, C_T, T_N, V_e_mps, gamma_rad, omega_radps (point)
       ds, newton_iters, residual, n_unstable (point)
       stable, feasible (point)         uint8 flags 0/1
       step_status (point)              uint8 flags, eqscan.continuation.StepStatus meanings
       eig_real, eig_imag (point, mode) complete 10th-order model, units of t̂ = t·2V_e/c̄
+      eig_per_s_real, eig_per_s_imag (point, mode)   the same in 1/s (NaN at V_e = ∞)
       special_points/                  table (row): kind, index, parameter, C_W, V_e_mps, T_N,
                                        C_T, status, residual, the ten state columns, detail (JSON)
 
-The reader needs only h5py and numpy.
+The reader needs only h5py and numpy; files written before ``hold``, ``start``,
+``omega_radps`` and the 1/s eigenvalues existed read back without them.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ import h5py
 import numpy as np
 
 from eqscan.continuation.branch import END_STATUS_MEANING, STEP_STATUS_MEANING
-from eqscan.continuation.equilibrium import (PARAMETER_LAM, PARAMETER_UNITS, EquilibriumBranch)
+from eqscan.continuation.equilibrium import EquilibriumBranch
 from eqscan._settings import settings_to_dict
 from eqscan.io.hdf5 import (atomic_h5, make_dimension, read_group, set_attrs, write_array,
                             write_json_attr, write_mask, write_table)
@@ -50,15 +53,16 @@ _POINT_COLUMNS = (("C_W", "1", "weight coefficient mg/(0.5 rho V_e^2 S)"),
                   ("C_T", "1", "thrust coefficient T/(0.5 rho V_e^2 S)"),
                   ("T_N", "N", "thrust m g C_T / C_W"),
                   ("V_e_mps", "m/s", "equilibrium speed sqrt(m g / (0.5 rho S C_W))"),
-                  ("gamma_rad", "rad", "flight-path angle, > 0 climbing"))
+                  ("gamma_rad", "rad", "flight-path angle, > 0 climbing"),
+                  ("omega_radps", "rad/s", "rotation rate |omega|"))
 _FLAG01 = {0: "false", 1: "true"}
 
 
 def _branch_columns(b: EquilibriumBranch) -> dict:
     core = b.branch
-    cols = {"parameter": (b.parameter_value, PARAMETER_UNITS[b.parameter],
+    cols = {"parameter": (b.parameter_value, b.parameter_units,
                           f"continuation parameter {b.parameter}"),
-            "lam": (core.lam, "1", f"continuation variable {PARAMETER_LAM[b.parameter]}")}
+            "lam": (core.lam, "1", f"continuation variable {b.lam_definition}")}
     for j, (name, units, long_name) in enumerate(STATE_COLUMNS):
         cols[name] = (b.state[:, j], units, long_name)
     for j, name in enumerate(("da_deg", "de_deg", "dr_deg")):
@@ -77,7 +81,7 @@ def _special_columns(b: EquilibriumBranch) -> dict:
     cols = {"kind": (np.array([p.kind for p in sp], dtype=object), "1", "kind of point"),
             "index": (np.array([p.index for p in sp], dtype=np.int64), "1",
                       "point index (interval kinds: between index and index + 1)")}
-    for name, units, long_name in (("parameter", PARAMETER_UNITS[b.parameter], "parameter"),
+    for name, units, long_name in (("parameter", b.parameter_units, "parameter"),
                                    *_POINT_COLUMNS[:4], ("residual", "1", "max |f| there")):
         cols[name] = (np.array([getattr(p, name) for p in sp], dtype=float), units, long_name)
     cols["status"] = (np.array([p.status for p in sp], dtype=object), "1", "located or not")
@@ -108,10 +112,13 @@ def write_branch(parent: h5py.Group, b: EquilibriumBranch) -> h5py.Group:
     for part in ("real", "imag"):
         write_array(g, f"eig_{part}", getattr(ev, part), units="1/t_hat", dims=("point", "mode"),
                     long_name=f"{part} part of the complete-model eigenvalues (t_hat = t 2V_e/c)")
+        write_array(g, f"eig_per_s_{part}", getattr(b.eigenvalues_per_s, part), units="1/s",
+                    dims=("point", "mode"), long_name=f"{part} part of the eigenvalues in 1/s")
     write_table(g, "special_points", _special_columns(b))
     set_attrs(g, {"eqscan_kind": "branch", "label": b.label, "seed_index": b.seed_index,
-                  "parameter": b.parameter, "parameter_units": PARAMETER_UNITS[b.parameter],
-                  "lam_definition": PARAMETER_LAM[b.parameter], "n_points": n,
+                  "parameter": b.parameter, "parameter_units": b.parameter_units,
+                  "lam_definition": b.lam_definition, "hold": b.hold, "start": b.start,
+                  "n_points": n,
                   "end_status": b.branch.end_status,
                   "end_status_meaning": END_STATUS_MEANING[b.branch.end_status],
                   "end_reason": b.end_reason, "reference_speed_mps": b.reference_speed_mps,
@@ -143,10 +150,11 @@ def save_branches(path: str | os.PathLike, branches: Sequence[EquilibriumBranch]
 
 
 def read_branches(path_or_group) -> dict[str, dict]:
-    """``{label: branch}`` with ``branch = {"attrs", "columns", "eigenvalues", "special"}``.
+    """``{label: branch}`` with ``branch = {"attrs", "columns", "eigenvalues",
+    "eigenvalues_per_s", "special"}``.
 
     ``columns`` maps each point column to its array (flags as uint8), ``eigenvalues`` is
-    complex (point, mode), ``special`` maps each special-point column to its array (strings
+    complex (point, mode) in 1/t̂, ``eigenvalues_per_s`` in 1/s (None in older files), ``special`` maps each special-point column to its array (strings
     as ``str``). Labels come sorted by name (HDF5 order).
     """
     tree = read_group(path_or_group, GROUP)
@@ -154,6 +162,9 @@ def read_branches(path_or_group) -> dict[str, dict]:
     for label, g in tree["groups"].items():
         cols = dict(g["arrays"])
         ev = cols.pop("eig_real") + 1j * cols.pop("eig_imag")
+        per_s = (cols.pop("eig_per_s_real") + 1j * cols.pop("eig_per_s_imag")
+                 if "eig_per_s_real" in cols else None)
         special = {k: v for k, v in g["groups"]["special_points"]["arrays"].items() if k != "row"}
-        out[label] = {"attrs": g["attrs"], "columns": cols, "eigenvalues": ev, "special": special}
+        out[label] = {"attrs": g["attrs"], "columns": cols, "eigenvalues": ev,
+                      "eigenvalues_per_s": per_s, "special": special}
     return out
