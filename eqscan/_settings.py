@@ -93,6 +93,6 @@ def settings_to_dict(obj: Any) -> dict:
         if dataclasses.is_dataclass(v):
             v = settings_to_dict(v)
         elif isinstance(v, tuple):
-            v = list(v)
+            v = [settings_to_dict(x) if dataclasses.is_dataclass(x) else x for x in v]
         out[f.name] = v
     return out

@@ -41,6 +41,9 @@ def _default_out(config_path: str) -> Path:
 def _cmd_run(args, stages=None) -> int:
     from eqscan.study import run_study
     config, tree, origin = _load(args)
+    if stages == ("scan", "continuation"):     # eqscan continue: scan only for scan seeds
+        from eqscan.continuation_runs import needs_scan
+        stages = stages if needs_scan(config.continuation) else ("continuation",)
     sweeps = [parse_sweep(s, StudyConfig) for s in (args.sweep or [])]
     out = Path(args.output) if args.output else _default_out(args.config)
     path = run_study(config, out, stages=stages, sweeps=sweeps, base_tree=tree, origin=origin,
@@ -108,7 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
                   ).set_defaults(func=_cmd_run)
     _study_parser(sub, "scan", "the zero-gravity alpha-beta scan only"
                   ).set_defaults(func=lambda a: _cmd_run(a, stages=("scan",)))
-    p = _study_parser(sub, "continue", "continuation in C_W from the zero-gravity equilibria")
+    p = _study_parser(sub, "continue", "continuation of the equilibria in C_W or any parameter "
+                                       "([continuation], [[continuation.runs]])")
     p.add_argument("--seeds", metavar="SCAN.h5",
                    help="take the seeds from this scan file instead of scanning first")
     p.set_defaults(func=lambda a: _cmd_run(

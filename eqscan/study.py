@@ -19,6 +19,7 @@ from eqscan.io.checkpoint import ChunkStore, partial_path, run_chunks
 from eqscan.io.hdf5 import atomic_h5, write_config
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
+from eqscan.continuation_runs import needs_this_run, parameter_runs, preflight, run_continuations
 from eqscan.io.branches import write_branches
 from eqscan.io.multistart_file import write_multistart
 from eqscan.multistart.crosscheck import branches_from_file, crosscheck
@@ -146,6 +147,28 @@ def run_continuation_stage(cases: list[Case], controls: np.ndarray, eq: dict, qu
     return branches
 
 
+def _seed_list(cases: list[Case], controls: np.ndarray, eq: dict) -> list[tuple]:
+    """[(label, y7, controls, config, seed index)] of the scan's equilibria (labels as in
+    :func:`run_continuation_stage`)."""
+    labels = eq.get("label")
+    labels = equilibrium_labels(eq) if labels is None else labels
+    K = controls.shape[0] // len(cases)
+    return [((f"c{int(c)}-" if controls.shape[0] > 1 else "") + str(label), y,
+             controls[int(c)], cases[int(c) // K].config, i)
+            for i, (y, c, label) in enumerate(zip(eq["y"], eq["control_index"], labels))]
+
+
+def run_parameter_stage(runs, preflighted, cases, seeds, branches, multistart, quiet,
+                        aero_cache) -> list:
+    """The continuations of ``runs`` (:mod:`eqscan.continuation_runs`) for the first case's
+    configuration (scan starts: each seed's own case)."""
+    if not runs:
+        return []
+    return run_continuations(runs, preflighted, seeds=seeds, base_config=cases[0].config,
+                             problem_for=lambda config: _problem_for(config, aero_cache),
+                             branches=branches, multistart=multistart, quiet=quiet)
+
+
 def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkStore,
                          resume: bool, quiet: bool, aero_cache: dict) -> list[tuple]:
     """The 6-D multistart for every case (control vector of every sweep point), each
@@ -211,23 +234,35 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
     out_path.parent.mkdir(parents=True, exist_ok=True)
     store = ChunkStore(partial_path(out_path), config=config_to_toml(config) + repr(list(sweeps)))
     aero_cache: dict = {}
+    runs = parameter_runs(config.continuation) if "continuation" in stages else []
+    paper_stage = "continuation" in stages and config.continuation.is_paper_stage
+    if ((paper_stage or any(needs_this_run(r, "scan") for _, r in runs))
+            and "scan" not in stages and seeds is None):
+        raise FileNotFoundError("the continuation needs zero-gravity seeds: run the scan "
+                                "stage too, or pass --seeds SCAN.h5")
+    preflighted = preflight(runs, _problem_for(config, aero_cache),
+                            config.controls.vectors()[0]) if runs else {}
     scan = run_scan_stage(cases, store, resume, quiet, aero_cache) if "scan" in stages else None
     branches = None
     if "continuation" in stages:
-        if scan is not None:
-            controls, eq = scan["controls"], scan["equilibria"]
-        elif seeds is not None:
-            controls, eq = read_seeds(seeds)
-        else:
-            raise FileNotFoundError("the continuation needs zero-gravity seeds: run the scan "
-                                    "stage too, or pass --seeds SCAN.h5")
-        branches = run_continuation_stage(cases, controls, eq, quiet, aero_cache)
+        controls, eq = ((scan["controls"], scan["equilibria"]) if scan is not None
+                        else read_seeds(seeds) if seeds is not None else (None, None))
+        seed_list = _seed_list(cases, controls, eq) if eq is not None else []
+        branches = (run_continuation_stage(cases, controls, eq, quiet, aero_cache)
+                    if paper_stage else [])
+        early = [r for r in runs if not needs_this_run(r[1], "multistart")]
+        branches += run_parameter_stage(early, preflighted, cases, seed_list, branches, None,
+                                        quiet, aero_cache)
     multistart = None
     if "multistart" in stages:
-        reference = branches
+        reference = branches or None
         if reference is None and branches_file is not None:
             reference = branches_from_file(branches_file)
         multistart = run_multistart_stage(cases, reference, store, resume, quiet, aero_cache)
+    if "continuation" in stages:
+        late = [r for r in runs if needs_this_run(r[1], "multistart")]
+        branches += run_parameter_stage(late, preflighted, cases, seed_list, branches,
+                                        multistart, quiet, aero_cache)
     tables, _ = _aero_for(config, aero_cache)
     with atomic_h5(out_path, overwrite=overwrite) as f:
         write_provenance(f, provenance(tables.sha256))

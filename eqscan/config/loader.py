@@ -79,6 +79,14 @@ def _is_table(tp: Any) -> bool:
     return isinstance(tp, type) and dataclasses.is_dataclass(tp)
 
 
+def _table_array_type(tp: Any) -> Any:
+    """The element class of ``tuple[SettingsClass, ...]`` (a TOML array of tables), else None."""
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is tuple and len(args) == 2 and args[1] is Ellipsis and _is_table(args[0]):
+        return args[0]
+    return None
+
+
 def _union_args(tp: Any) -> tuple:
     if typing.get_origin(tp) in (typing.Union, types.UnionType):
         return typing.get_args(tp)
@@ -157,6 +165,13 @@ def _build(cls: type, tree: Mapping, prefix: str, base: Any, sources: Mapping[st
                                   f"expected a table [{key}] of {tp.__name__}")
             sub_base = default if default is not dataclasses.MISSING else None
             kwargs[name] = _build(tp, tree[name], key + ".", sub_base, sources, origin)
+        elif _table_array_type(tp) is not None:
+            items = tree[name]
+            if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
+                raise ConfigError(f"{_where(key, sources, origin)}: {key} = {items!r}: expected "
+                                  f"an array of tables [[{key}]]")
+            kwargs[name] = tuple(_build(_table_array_type(tp), item, f"{key}[{i}].", None,
+                                        sources, origin) for i, item in enumerate(items))
         else:
             value = _coerce(tree[name], tp)
             try:
@@ -335,6 +350,8 @@ def _to_tree(obj: Any) -> dict:
         v = getattr(obj, f.name)
         if dataclasses.is_dataclass(v):
             v = _to_tree(v)
+        elif isinstance(v, tuple) and v and all(dataclasses.is_dataclass(x) for x in v):
+            v = [_to_tree(x) for x in v]
         elif v is None and str in _union_args(hints[f.name]):
             continue  # Optional[str]: leave unset, the default applies on reload
         out[f.name] = v
@@ -348,12 +365,21 @@ def config_to_toml(config: Any) -> str:
     return "\n".join(lines).lstrip("\n") + "\n"
 
 
-def _write_table(tree: Mapping, path: list[str], lines: list[str]) -> None:
-    scalars = {k: v for k, v in tree.items() if not isinstance(v, Mapping)}
+def _is_table_array(v: Any) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(x, Mapping) for x in v)
+
+
+def _write_table(tree: Mapping, path: list[str], lines: list[str], header: str = "[{}]") -> None:
+    scalars = {k: v for k, v in tree.items()
+               if not isinstance(v, Mapping) and not _is_table_array(v)}
     tables = {k: v for k, v in tree.items() if isinstance(v, Mapping)}
-    if path and (scalars or not tables):
-        lines += ["", "[" + ".".join(_toml_key(p) for p in path) + "]"]
+    arrays = {k: v for k, v in tree.items() if _is_table_array(v)}
+    if path and (scalars or not tables or header != "[{}]"):
+        lines += ["", header.format(".".join(_toml_key(p) for p in path))]
     for k, v in scalars.items():
         lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
     for k, v in tables.items():
         _write_table(v, path + [k], lines)
+    for k, items in arrays.items():      # [[path.k]] after the tables: TOML arrays of tables
+        for item in items:
+            _write_table(item, path + [k], lines, header="[[{}]]")

@@ -126,36 +126,36 @@ class EquilibriumContinuationSettings:
         (), doc="further continuations ([[continuation.runs]] tables of these keys)")
 
     def __post_init__(self) -> None:
-        check_settings(self, "equilibrium.")
+        check_settings(self, "continuation.")
         lo, hi = self.param_min, self.param_max
         if lo is not None and hi is not None and not lo < hi:
-            raise ConfigError(f"equilibrium.param_min = {lo!r}: must be below "
+            raise ConfigError(f"continuation.param_min = {lo!r}: must be below "
                               f"param_max = {hi!r}")
         if self.parameter == "C_W" and lo is not None and lo < 0:
-            raise ConfigError(f"equilibrium.param_min = {lo!r}: C_W must be >= 0")
-        check_range(self.parameter, lo, hi, "equilibrium")
+            raise ConfigError(f"continuation.param_min = {lo!r}: C_W must be >= 0")
+        check_range(self.parameter, lo, hi, "continuation")
         if not self.V_min_mps < self.V_max_mps:
-            raise ConfigError(f"equilibrium.V_min_mps = {self.V_min_mps!r}: must be below "
+            raise ConfigError(f"continuation.V_min_mps = {self.V_min_mps!r}: must be below "
                               f"V_max_mps = {self.V_max_mps!r}")
         if not self.T_min_frac < self.T_max_frac:
-            raise ConfigError(f"equilibrium.T_min_frac = {self.T_min_frac!r}: must be below "
+            raise ConfigError(f"continuation.T_min_frac = {self.T_min_frac!r}: must be below "
                               f"T_max_frac = {self.T_max_frac!r}")
         self._check_start()
         if any(r.runs for r in self.runs):
-            raise ConfigError("equilibrium.runs: a run cannot hold runs of its own")
+            raise ConfigError("continuation.runs: a run cannot hold runs of its own")
 
     def _check_start(self) -> None:
         if len(self.start_state) not in (0, 8, 10):
-            raise ConfigError(f"equilibrium.start_state = {list(self.start_state)!r}: expected "
+            raise ConfigError(f"continuation.start_state = {list(self.start_state)!r}: expected "
                               f"10 values (or 8 without the flap), got {len(self.start_state)}")
         if self.start == "state" and not self.start_file and not (
                 self.start_state and self.start_V_e_mps > 0):
-            raise ConfigError("equilibrium.start = 'state': give start_state and start_V_e_mps "
+            raise ConfigError("continuation.start = 'state': give start_state and start_V_e_mps "
                               "> 0, or start_file")
         if self.start == "branch" and not self.start_label:
-            raise ConfigError("equilibrium.start = 'branch': start_label (the branch) is empty")
+            raise ConfigError("continuation.start = 'branch': start_label (the branch) is empty")
         if self.parameter == "C_W" and self.start == "scan" and self.hold != "speed":
-            raise ConfigError("equilibrium.hold = 'thrust': C_W is a speed parameter")
+            raise ConfigError("continuation.hold = 'thrust': C_W is a speed parameter")
 
     def spec(self, aircraft: Aircraft) -> ParameterSpec:
         return parameter_spec(self.parameter, aircraft)
@@ -166,7 +166,7 @@ class EquilibriumContinuationSettings:
         lo = lo if self.param_min is None else self.param_min
         hi = hi if self.param_max is None else self.param_max
         if not lo < hi:
-            raise ConfigError(f"equilibrium.param_min/param_max: the range of {self.parameter} "
+            raise ConfigError(f"continuation.param_min/param_max: the range of {self.parameter} "
                               f"resolves to [{lo!r}, {hi!r}]; set both ends")
         return lo, hi
 
@@ -605,6 +605,15 @@ def check_start(form: _Formulation, s: EquilibriumContinuationSettings, what: st
     return r
 
 
+def checked_formulation(problem: EquilibriumProblem, start: EquilibriumStart,
+                        settings: EquilibriumContinuationSettings, what: str) -> _Formulation:
+    """The formulation of ``settings.parameter`` at ``start``, after :func:`check_start`
+    (cheap: one residual evaluation; call it to reject bad starts before long work)."""
+    form = _formulation(problem, start, settings)
+    check_start(form, settings, what)
+    return form
+
+
 # ------------------------------------------------------------------ running
 _INTERVAL = ("fold", "hopf", "branch_point", "thrust_fold")
 
@@ -680,9 +689,13 @@ def _march(pb, form: _Formulation, s: EquilibriumContinuationSettings, direction
     d0 = form.describe(form.x0, form.lam0)
     feasible, _ = _feasibility(s, pb.aircraft.T_max_N)
     stop = _stop_fn(s, pb.aircraft.T_max_N, form.describe, feasible(d0["V_e_mps"], d0["T_N"]))
-    return continue_branch(form.f, form.x0, form.lam0, _core_settings(form, s, direction),
-                           args=(form.ctx,), eig_fn=form.eig_fn, stop_fn=stop,
-                           x_scale=form.x_scale)
+    b = continue_branch(form.f, form.x0, form.lam0, _core_settings(form, s, direction),
+                        args=(form.ctx,), eig_fn=form.eig_fn, stop_fn=stop, x_scale=form.x_scale)
+    if b.end_status in (EndStatus.LAM_MIN, EndStatus.LAM_MAX):
+        which = "param_min" if b.end_status == EndStatus.LAM_MIN else "param_max"
+        b = dataclasses.replace(b, end_reason=f"reached {s.parameter} = "
+                                              f"{form.spec.value(b.lam[-1]):.6g} ({which})")
+    return b
 
 
 def _join(back: Branch, fwd: Branch) -> Branch:
@@ -753,8 +766,7 @@ def continue_from(problem: EquilibriumProblem, start: EquilibriumStart,
     ``start_residual_max`` or its parameter value lies outside the range), then corrected by
     Newton at its parameter value and continued.
     """
-    form = _formulation(problem, start, settings)
-    check_start(form, settings, start.description or label or "start")
+    form = checked_formulation(problem, start, settings, start.description or label or "start")
     dirs = _directions(form, settings)
     b = _march(problem, form, settings, dirs[0])
     if len(dirs) == 2 and len(b):
