@@ -6,7 +6,7 @@ from pathlib import Path
 
 import h5py
 
-from eqscan.plot.branches import plot_fig2
+from eqscan.plot.branches import branch_parameters, plot_fig2, plot_one_parameter
 from eqscan.plot.multistart import plot_multistart
 from eqscan.plot.scan import plot_fig1
 
@@ -25,8 +25,12 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         for k in range(n_controls):
             suffix = "" if n_controls == 1 else f"_case{k:03d}"
             written.append(plot_fig1(h5_path, out_dir / f"fig1_scan{suffix}.png", k))
-    if has_branches:
-        written.append(plot_fig2(h5_path, out_dir / "fig2_continuation.png"))
+    for parameter in branch_parameters(h5_path) if has_branches else ():
+        if parameter == "C_W":
+            written.append(plot_fig2(h5_path, out_dir / "fig2_continuation.png"))
+        else:
+            written.append(plot_one_parameter(h5_path, out_dir / f"branches_{parameter}.png",
+                                              parameter))
     for parent in multistart_parents:
         suffix = "" if parent == "/" else "_" + parent.rsplit("/", 1)[-1]
         written.append(plot_multistart(h5_path, out_dir / f"fig3_multistart{suffix}.png",

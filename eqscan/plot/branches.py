@@ -1,12 +1,20 @@
-"""The paper's Fig. 2 from a result file: V_e and T against C_W for every continued branch.
+"""Branch figures from a result file: Fig. 2 (the C_W branches) and one-parameter diagrams.
 
-Stable stretches solid, unstable dashed (one colour per zero-gravity seed, the flipped
-attitude in a lighter shade); special points marked by kind; branch labels at the ends
-of the curves. Everything is read from ``/continuation/branches`` (eqscan.io.branches).
+Stable stretches solid, unstable dashed; special points marked by kind and labelled with
+AUTO's type names (LP fold, HB Hopf, BP branch point; TF a thrust fold of a speed-family
+branch). Everything is read from ``/continuation/branches`` (eqscan.io.branches).
+
+* :func:`plot_fig2`: the C_W branches of the paper's stage, in physical terms: T against
+  V_e (the paper's question: which speed for which thrust), α, β, |ω| and γ against V_e, and
+  T against C_W. (The paper's top panel, V_e against C_W, is the same curve
+  V_e = √(mg/(½ρSC_W)) for every branch and is not drawn.)
+* :func:`plot_one_parameter`: every branch continued in one parameter, a chosen list of
+  quantities (α, β, V_e, |ω|, T, γ, any column) against the parameter.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import matplotlib
@@ -16,13 +24,34 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
+from eqscan.continuation.equilibrium import flight_path_rad  # noqa: E402
 from eqscan.io.branches import read_branches  # noqa: E402
 
 SPECIAL_STYLE = {"fold": dict(marker="s", color="tab:red"),
                  "hopf": dict(marker="o", color="tab:purple"),
                  "branch_point": dict(marker="^", color="tab:green"),
                  "thrust_fold": dict(marker="D", color="tab:orange")}
+SPECIAL_LABEL = {"fold": "LP", "hopf": "HB", "branch_point": "BP", "thrust_fold": "TF"}
+QUANTITIES = {"alpha_deg": "α (deg)", "beta_deg": "β (deg)", "V_e_mps": "V_e (m/s)",
+              "omega_radps": "|ω| (rad/s)", "T_kN": "T (kN)", "gamma_deg": "γ (deg)",
+              "C_W": "C_W", "parameter": "parameter"}
 _COLORS = plt.get_cmap("tab10").colors
+
+
+def quantity(cols: dict, name: str) -> np.ndarray:
+    """A plotted quantity from branch (or special-point) columns; NaN where it is missing."""
+    n = len(cols.get("C_W", cols.get("parameter", [])))
+    derived = {"alpha_deg": lambda: np.rad2deg(cols["alpha_rad"]),
+               "beta_deg": lambda: np.rad2deg(cols["beta_rad"]),
+               "T_kN": lambda: np.asarray(cols["T_N"]) / 1e3,
+               "gamma_deg": lambda: np.rad2deg(flight_path_rad(np.stack(
+                   [cols[k] for k in ("v", "alpha_rad", "beta_rad", "p_hat", "q_hat", "r_hat",
+                                      "lef_cmd_deg", "lef_deg", "theta_rad", "phi_rad")], -1)))}
+    try:
+        values = derived[name]() if name in derived else cols[name]
+    except KeyError:
+        return np.full(n, np.nan)
+    return np.asarray(values, dtype=float)
 
 
 def _runs(mask: np.ndarray):
@@ -33,81 +62,162 @@ def _runs(mask: np.ndarray):
         yield a, min(b + 1, mask.size), bool(mask[a])
 
 
-def _draw_branch(axes, label, br, color, T_scale, k):
-    """Curves of one branch in both panels, its label at its last finite point (staggered by k)."""
-    c = br["columns"]
-    x, ys = c["C_W"], (c["V_e_mps"], c["T_N"] / T_scale)
-    stable = c["stable"].astype(bool)
-    for ax, y in zip(axes, ys):
-        ok = np.isfinite(x) & np.isfinite(y)
-        for a, b, st in _runs(stable):
-            sel = slice(a, b)
-            ax.plot(x[sel][ok[sel]], y[sel][ok[sel]], color=color, lw=1.6,
-                    ls="-" if st else "--")
-        last = np.flatnonzero(ok)
-        if last.size:
-            i = last[-1]
-            ax.annotate(label, (x[i], y[i]), xytext=(4, 9 * (k % 3) - 9), textcoords="offset points",
-                        color=color, fontweight="bold", va="center")
+def _curve(ax, x, y, stable, color, label=None, k=0):
+    """Stable solid, unstable dashed; ``label`` at the last finite point (staggered by k)."""
+    ok = np.isfinite(x) & np.isfinite(y)
+    for a, b, st in _runs(stable):
+        sel = slice(a, b)
+        ax.plot(x[sel][ok[sel]], y[sel][ok[sel]], color=color, lw=1.6, ls="-" if st else "--")
+    last = np.flatnonzero(ok)
+    if label and last.size:
+        i = last[-1]
+        ax.annotate(label, (x[i], y[i]), xytext=(4, 9 * (k % 3) - 9), textcoords="offset points",
+                    color=color, fontweight="bold", va="center", fontsize=8)
 
 
-def _draw_special(axes, br, T_scale, seen):
-    sp = br["special"]
+def _special_xy(br, xname, yname):
+    """(kind, x, y) of the interval special points; y from the special table, or
+    interpolated along the branch when the table lacks that quantity."""
+    sp, cols = br["special"], br["columns"]
+    if not sp:
+        return []
     kinds = np.asarray(sp["kind"], dtype=object)
-    for kind, style in SPECIAL_STYLE.items():
-        rows = np.flatnonzero(kinds == kind)
-        if not rows.size:
-            continue
+    xs, ys = quantity(sp, xname), quantity(sp, yname)
+    out = []
+    for r in np.flatnonzero(np.isin(kinds, list(SPECIAL_STYLE))):
+        i = int(sp["index"][r])
+        x, y = xs[r], ys[r]
+        t = _fraction(sp["detail"][r], cols["ds"], i)
+        for value, name in ((x, xname), (y, yname)):
+            if not np.isfinite(value):
+                line = quantity(cols, name)
+                value = line[i] if i + 1 >= line.size else (1 - t) * line[i] + t * line[i + 1]
+                x, y = (value, y) if name == xname else (x, value)
+        out.append((str(kinds[r]), x, y))
+    return out
+
+
+def _fraction(detail: str, ds: np.ndarray, i: int) -> float:
+    """Where on interval [i, i + 1] a special point lies: arclength s / ds (0.5 unknown)."""
+    s = json.loads(detail or "{}").get("s")
+    return 0.5 if s is None or i + 1 >= ds.size or ds[i + 1] == 0 else float(s / ds[i + 1])
+
+
+def _draw_special(ax, br, xname, yname, seen):
+    for kind, x, y in _special_xy(br, xname, yname):
         seen.add(kind)
-        for ax, y in zip(axes, (sp["V_e_mps"][rows], sp["T_N"][rows] / T_scale)):
-            ax.plot(sp["C_W"][rows], y, ls="none", ms=7, mfc="none", mew=1.8, zorder=5, **style)
+        ax.plot(x, y, ls="none", ms=7, mfc="none", mew=1.8, zorder=5, **SPECIAL_STYLE[kind])
+        ax.annotate(SPECIAL_LABEL[kind], (x, y), xytext=(5, 5), textcoords="offset points",
+                    fontsize=7, color=SPECIAL_STYLE[kind]["color"])
 
 
 def _legend(ax, seen):
     handles = [Line2D([], [], color="k", ls="-", label="stable"),
                Line2D([], [], color="k", ls="--", label="unstable")]
-    handles += [Line2D([], [], ls="none", mfc="none", mew=1.8, ms=7, label=k.replace("_", " "),
-                       **SPECIAL_STYLE[k]) for k in SPECIAL_STYLE if k in seen]
-    ax.legend(handles=handles, loc="upper right", fontsize=8)
+    handles += [Line2D([], [], ls="none", mfc="none", mew=1.8, ms=7,
+                       label=f"{SPECIAL_LABEL[k]} {k.replace('_', ' ')}", **SPECIAL_STYLE[k])
+                for k in SPECIAL_STYLE if k in seen]
+    ax.legend(handles=handles, loc="best", fontsize=7)
 
 
-def plot_fig2(h5_path, out_png, V_max_mps: float = 250.0,
-              T_range_frac: tuple[float, float] = (-0.25, 3.0)) -> Path:
-    """Draw Fig. 2: V_e (top) and T (bottom, kN) against C_W for every branch of the file.
+def _colour(k: int, label: str):
+    color = _COLORS[k % len(_COLORS)]
+    return tuple(0.55 * np.asarray(color) + 0.45) if label.endswith("'") else color
 
-    The T axis spans ``T_range_frac`` × T_max (the branches start at T = ±∞ at C_W = 0);
-    dotted lines mark T = 0 and T = T_max.
-    """
-    branches = read_branches(h5_path)
-    if not branches:
-        raise ValueError(f"{h5_path}: /continuation/branches holds no branch")
-    T_max = float(next(iter(branches.values()))["attrs"].get("T_max_N", np.nan))
-    fig, axes = plt.subplots(2, 1, figsize=(8, 8.5), sharex=True, constrained_layout=True)
-    seeds = sorted({int(b["attrs"]["seed_index"]) for b in branches.values()})
-    seen: set[str] = set()
-    for n, (label, br) in enumerate(branches.items()):
-        k = seeds.index(int(br["attrs"]["seed_index"]))
-        color = _COLORS[k % len(_COLORS)]
-        if label.endswith("'"):
-            color = tuple(0.55 * np.asarray(color) + 0.45)
-        _draw_branch(axes, label, br, color, 1e3, n)
-        _draw_special(axes, br, 1e3, seen)
-    axes[0].set_ylim(0, V_max_mps)
-    axes[0].set_ylabel("V_e (m/s)")
-    if np.isfinite(T_max):
-        axes[1].set_ylim(T_range_frac[0] * T_max / 1e3, T_range_frac[1] * T_max / 1e3)
-        for level, text in ((0.0, "T = 0"), (T_max / 1e3, "T_max")):
-            axes[1].axhline(level, color="0.5", lw=0.8, ls=":")
-            axes[1].annotate(text, (0, level), xytext=(3, 2), textcoords="offset points",
-                             xycoords=("axes fraction", "data"), color="0.4", fontsize=8)
-    axes[1].set_ylabel("T (kN)")
-    axes[1].set_xlabel("C_W")
-    axes[1].set_xlim(left=0)
-    _legend(axes[0], seen)
-    fig.suptitle("Fig. 2: equilibrium speed V_e and thrust T vs C_W (labels: zero-gravity seeds,"
-                 " ' = flipped attitude)", fontsize=10)
+
+def _save(fig, out_png) -> Path:
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=130)
     plt.close(fig)
     return out_png
+
+
+def _of_parameter(branches: dict, parameter: str) -> dict:
+    return {k: b for k, b in branches.items() if b["attrs"].get("parameter", "C_W") == parameter}
+
+
+_FIG2_PANELS = (("V_e_mps", "T_kN"), ("V_e_mps", "alpha_deg"), ("V_e_mps", "beta_deg"),
+                ("V_e_mps", "omega_radps"), ("V_e_mps", "gamma_deg"), ("C_W", "T_kN"))
+
+
+def plot_fig2(h5_path, out_png, V_max_mps: float = 250.0,
+              T_range_frac: tuple[float, float] = (-0.25, 3.0)) -> Path:
+    """Fig. 2 from the C_W branches: T, α, β, |ω|, γ against V_e and T against C_W.
+
+    The V_e axes end at ``V_max_mps``; the T axes span ``T_range_frac`` × T_max (the
+    branches start at T = ±∞ at C_W = 0); dotted lines mark T = 0 and T = T_max.
+    """
+    branches = _of_parameter(read_branches(h5_path), "C_W")
+    if not branches:
+        raise ValueError(f"{h5_path}: /continuation/branches holds no C_W branch")
+    T_max = float(next(iter(branches.values()))["attrs"].get("T_max_N", np.nan))
+    fig, axes = plt.subplots(3, 2, figsize=(10, 10.5), constrained_layout=True)
+    seeds = sorted({int(b["attrs"]["seed_index"]) for b in branches.values()})
+    seen: set[str] = set()
+    for n, (label, br) in enumerate(branches.items()):
+        color = _colour(seeds.index(int(br["attrs"]["seed_index"])), label)
+        stable = br["columns"]["stable"].astype(bool)
+        for ax, (xn, yn) in zip(axes.flat, _FIG2_PANELS):
+            _curve(ax, quantity(br["columns"], xn), quantity(br["columns"], yn), stable, color,
+                   label, n)
+            _draw_special(ax, br, xn, yn, seen)
+    for ax, (xn, yn) in zip(axes.flat, _FIG2_PANELS):
+        ax.set_xlabel(QUANTITIES[xn])
+        ax.set_ylabel(QUANTITIES[yn])
+        if xn == "V_e_mps":
+            ax.set_xlim(right=V_max_mps)
+        if yn == "T_kN" and np.isfinite(T_max):
+            ax.set_ylim(T_range_frac[0] * T_max / 1e3, T_range_frac[1] * T_max / 1e3)
+            for level in (0.0, T_max / 1e3):
+                ax.axhline(level, color="0.5", lw=0.8, ls=":")
+    axes[-1, -1].set_xlim(left=0)
+    _legend(axes[0, 0], seen)
+    fig.suptitle("Fig. 2: the C_W branches on the complete model (labels: zero-gravity seeds, "
+                 "' = flipped attitude; dotted: T = 0, T_max)", fontsize=10)
+    return _save(fig, out_png)
+
+
+def plot_one_parameter(h5_path, out_png, parameter: str,
+                       quantities: tuple[str, ...] | None = None,
+                       labels: tuple[str, ...] | None = None) -> Path:
+    """One-parameter diagram: ``quantities`` against ``parameter`` for every branch of the file
+    continued in it (or the branches ``labels``), one panel per quantity.
+
+    Default quantities: α, β, |ω| and V_e, or T instead of V_e when every branch was
+    continued at fixed speed.
+    """
+    branches = _of_parameter(read_branches(h5_path), parameter)
+    if labels is not None:
+        branches = {k: b for k, b in branches.items() if k in labels}
+    if not branches:
+        raise ValueError(f"{h5_path}: no branch continued in {parameter!r}")
+    if quantities is None:
+        speed = all(b["attrs"].get("hold", "speed") == "speed" for b in branches.values())
+        quantities = ("alpha_deg", "beta_deg", "T_kN" if speed else "V_e_mps", "omega_radps")
+    units = next(iter(branches.values()))["attrs"].get("parameter_units", "")
+    rows = -(-len(quantities) // 2)
+    fig, axes = plt.subplots(rows, 2 if len(quantities) > 1 else 1, squeeze=False,
+                             figsize=(10, 3.4 * rows + 0.6), constrained_layout=True)
+    seen: set[str] = set()
+    for n, (label, br) in enumerate(branches.items()):
+        stable = br["columns"]["stable"].astype(bool)
+        for ax, yn in zip(axes.flat, quantities):
+            _curve(ax, quantity(br["columns"], "parameter"), quantity(br["columns"], yn), stable,
+                   _colour(n, label), label, n)
+            _draw_special(ax, br, "parameter", yn, seen)
+    for ax, yn in zip(axes.flat, quantities):
+        ax.set_xlabel(f"{parameter} ({units})")
+        ax.set_ylabel(QUANTITIES.get(yn, yn))
+    for ax in list(axes.flat)[len(quantities):]:
+        ax.set_visible(False)
+    _legend(axes.flat[0], seen)
+    holds = sorted({str(b["attrs"].get("hold", "speed")) for b in branches.values()})
+    fig.suptitle(f"equilibria against {parameter} (at fixed {' or '.join(holds)})", fontsize=10)
+    return _save(fig, out_png)
+
+
+def branch_parameters(h5_path) -> list[str]:
+    """The parameters of the file's branches, C_W first."""
+    names = {b["attrs"].get("parameter", "C_W") for b in read_branches(h5_path).values()}
+    return sorted(names, key=lambda p: (p != "C_W", p))
