@@ -599,8 +599,9 @@ def check_start(form: _Formulation, s: EquilibriumContinuationSettings, what: st
                           f"(at {s.parameter} = {form.spec.value(form.lam0):.6g})")
     if not form.lam_min <= form.lam0 <= form.lam_max:
         lo, hi = form.spec.value(form.lam_min), form.spec.value(form.lam_max)
-        raise ConfigError(f"{what}: start {s.parameter} = {form.spec.value(form.lam0)!r} "
-                          f"outside continuation.param_min/param_max = [{lo!r}, {hi!r}]"
+        raise ConfigError(f"{what}: start {s.parameter} = {float(form.spec.value(form.lam0))!r}"
+                          f" outside continuation.param_min/param_max = [{float(lo)!r}, "
+                          f"{float(hi)!r}]"
                           + (f" ({form.lam_max_note})" if form.lam_max_note else ""))
     return r
 
