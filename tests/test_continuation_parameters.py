@@ -21,8 +21,7 @@ from scipy.optimize import root
 from eqscan._settings import ConfigError
 from eqscan.continuation import EndStatus
 from eqscan.continuation import equilibrium as eqc
-from eqscan.continuation.f16_starts import (start_from_cluster, start_from_columns,
-                                            start_from_zero_gravity)
+from eqscan.continuation.f16_starts import start_from_cluster, start_from_zero_gravity
 from eqscan.io.branches import read_branches, save_branches
 from eqscan.io.starts import starts_from_file
 from eqscan.model import eom, eom_si

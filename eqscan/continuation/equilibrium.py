@@ -66,7 +66,6 @@ from eqscan.model.eom import Controls, rhs, rhs_speed_balanced, static_lef, vert
 
 START_KINDS = ("scan", "multistart", "branch", "state")
 HOLDS = ("speed", "thrust")
-CONTROL_LAM_DEG = 10.0      # a control's continuation variable is δ / (10 deg): O(1) per step
 #: Scales of z = (α, β, p̂, q̂, r̂, δ_lc, δ_l, θ, φ) in the arclength norm.
 Z_SCALE = np.array([0.1, 0.1, 0.01, 0.01, 0.01, 10.0, 10.0, 0.5, 0.5])
 X_SCALE = np.concatenate([[0.1], Z_SCALE])   # thrust family: v first

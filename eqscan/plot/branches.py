@@ -158,15 +158,14 @@ def plot_fig2(h5_path, out_png, V_max_mps: float = 250.0,
     for n, (label, br) in enumerate(branches.items()):
         color = _colour(seeds.index(int(br["attrs"]["seed_index"])), label)
         stable = br["columns"]["stable"].astype(bool)
+        slow = br["columns"]["V_e_mps"] <= V_max_mps     # autoscale on the drawn speeds
         for ax, (xn, yn) in zip(axes.flat, _FIG2_PANELS):
-            _curve(ax, quantity(br["columns"], xn), quantity(br["columns"], yn), stable, color,
-                   label, n)
+            x = np.where(slow, quantity(br["columns"], xn), np.nan)
+            _curve(ax, x, quantity(br["columns"], yn), stable, color, label, n)
             _draw_special(ax, br, xn, yn, seen)
     for ax, (xn, yn) in zip(axes.flat, _FIG2_PANELS):
         ax.set_xlabel(QUANTITIES[xn])
         ax.set_ylabel(QUANTITIES[yn])
-        if xn == "V_e_mps":
-            ax.set_xlim(right=V_max_mps)
         if yn == "T_kN" and np.isfinite(T_max):
             ax.set_ylim(T_range_frac[0] * T_max / 1e3, T_range_frac[1] * T_max / 1e3)
             for level in (0.0, T_max / 1e3):
