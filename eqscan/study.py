@@ -27,6 +27,7 @@ from eqscan.io.signals import deferred_interrupts
 from eqscan.limits import MAX_CASES, Limits, check_resources, estimate
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
+from eqscan.continuation_runs import needs_this_run, parameter_runs, preflight, run_continuations
 from eqscan.io.branches import write_branches
 from eqscan.io.multistart_file import write_multistart
 from eqscan.io.branches import read_branches
@@ -164,6 +165,28 @@ def run_continuation_stage(cases: list[Case], controls: np.ndarray, eq: dict, qu
     return branches
 
 
+def _seed_list(cases: list[Case], controls: np.ndarray, eq: dict) -> list[tuple]:
+    """[(label, y7, controls, config, seed index)] of the scan's equilibria (labels as in
+    :func:`run_continuation_stage`)."""
+    labels = eq.get("label")
+    labels = equilibrium_labels(eq) if labels is None else labels
+    K = controls.shape[0] // len(cases)
+    return [((f"c{int(c)}-" if controls.shape[0] > 1 else "") + str(label), y,
+             controls[int(c)], cases[int(c) // K].config, i)
+            for i, (y, c, label) in enumerate(zip(eq["y"], eq["control_index"], labels))]
+
+
+def run_parameter_stage(runs, preflighted, cases, seeds, branches, multistart, quiet,
+                        aero_cache) -> list:
+    """The continuations of ``runs`` (:mod:`eqscan.continuation_runs`) for the first case's
+    configuration (scan starts: each seed's own case)."""
+    if not runs:
+        return []
+    return run_continuations(runs, preflighted, seeds=seeds, base_config=cases[0].config,
+                             problem_for=lambda config: _problem_for(config, aero_cache),
+                             branches=branches, multistart=multistart, quiet=quiet)
+
+
 def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkStore,
                          resume: bool, quiet: bool, aero_cache: dict) -> list[tuple]:
     """The 6-D multistart for every case (control vector of every sweep point), each
@@ -273,6 +296,14 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
     log.info("%s: stages %s, %d sweep point(s), resume=%s", out_path, ",".join(stages),
              len(cases), resume)
     log.debug("resolved configuration:\n%s", config_to_toml(config))
+    runs = parameter_runs(config.continuation) if "continuation" in stages else []
+    paper_stage = "continuation" in stages and config.continuation.is_paper_stage
+    if ((paper_stage or any(needs_this_run(r, "scan") for _, r in runs))
+            and "scan" not in stages and seeds is None):
+        raise FileNotFoundError("the continuation needs zero-gravity seeds: run the scan "
+                                "stage too, or pass --seeds SCAN.h5")
+    preflighted = preflight(runs, _problem_for(config, aero_cache),
+                            config.controls.vectors()[0]) if runs else {}
     scan = run_scan_stage(cases, store, resume, quiet, aero_cache) if "scan" in stages else None
     if scan is not None:
         log.info("scan: %d equilibria (%.1f s)", len(scan["equilibria"]["root"]),
@@ -285,18 +316,26 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
             with reading(seeds):
                 controls, eq = read_seeds(seeds)
         else:
-            raise FileNotFoundError("the continuation needs zero-gravity seeds: run the scan "
-                                    "stage too, or pass --seeds SCAN.h5")
-        branches = run_continuation_stage(cases, controls, eq, quiet, aero_cache)
+            controls, eq = None, None
+        seed_list = _seed_list(cases, controls, eq) if eq is not None else []
+        branches = (run_continuation_stage(cases, controls, eq, quiet, aero_cache)
+                    if paper_stage else [])
+        early = [r for r in runs if not needs_this_run(r[1], "multistart")]
+        branches += run_parameter_stage(early, preflighted, cases, seed_list, branches, None,
+                                        quiet, aero_cache)
         log.info("continuation: %d branches (%.1f s)", len(branches), time.perf_counter() - t0)
     multistart = None
     if "multistart" in stages:
-        reference = branches
+        reference = branches or None
         if reference is None and branches_file is not None:
             with reading(branches_file):
                 reference = branches_from_file(branches_file)
         multistart = run_multistart_stage(cases, reference, store, resume, quiet, aero_cache)
         log.info("multistart: %d case(s) (%.1f s)", len(multistart), time.perf_counter() - t0)
+    if "continuation" in stages:
+        late = [r for r in runs if needs_this_run(r[1], "multistart")]
+        branches += run_parameter_stage(late, preflighted, cases, seed_list, branches,
+                                        multistart, quiet, aero_cache)
     tables, _ = _aero_for(config, aero_cache)
     try:
         with deferred_interrupts() as pending:

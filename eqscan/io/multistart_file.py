@@ -199,9 +199,13 @@ def read_multistart(path_or_group) -> dict:
     if "coordinate_units" in a:
         attrs["start_names"] = [str(v) for v in a["coordinate"]]
         attrs["start_units"] = [str(v) for v in a["coordinate_units"]]
+        attrs["unknown_names"] = [str(v) for v in a["unknown"]]
     else:  # schema 0: integer coordinates, names and units as attributes
         coord = tree["array_attrs"]["coordinate"]
         attrs["start_names"], attrs["start_units"] = coord["names"], coord["coordinate_units"]
+        attrs["unknown_names"] = list(tree["array_attrs"]["unknown"].get(
+            "names", ("v", "alpha_rad", "beta_rad", "p_hat", "q_hat", "r_hat", "theta_rad",
+                      "phi_rad")))
     cc = tree["groups"].get("crosscheck")
     cross = None if cc is None else {"attrs": cc["attrs"],
                                      "equilibria": _table(cc["groups"]["equilibria"]),
