@@ -25,7 +25,7 @@ from eqscan.continuation.f16_starts import start_from_cluster, start_from_zero_g
 from eqscan.io.branches import read_branches, save_branches
 from eqscan.io.starts import starts_from_file
 from eqscan.model import eom, eom_si
-from eqscan.multistart.crosscheck import branches_from_file
+from eqscan.study import branches_from_file
 from eqscan.plot.branches import plot_one_parameter
 from eqscan.scan.refine import RefineSettings, make_refiner, search_box
 
