@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 TARGETS = {"scan_points_per_s": 1e7, "multistart_speedup_per_start": 1000.0,
-           "multistart_63k_s": 30.0, "branch_s": 5.0}
+           "multistart_63k_s": 30.0, "branch_s": 5.0, "certify_s": 60.0}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -35,7 +35,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="seconds per case; a size predicted to exceed it is skipped "
                         "(default 200, quick 20)")
     p.add_argument("--sections", default="scan,multistart,continuation",
-                   help="comma-separated subset of scan, multistart, continuation")
+                   help="comma-separated subset of scan, multistart, continuation, certify "
+                        "(the interval certificate: opt in, it compiles for minutes)")
     return p
 
 
@@ -77,6 +78,10 @@ def run(args) -> dict:
         res["continuation"] = solve_bench.bench_continuation(aero, aircraft, tables,
                                                              quick=args.quick, log=_log)
         memory["max_rss_mb_after_continuation"] = machine.max_rss_mb()
+    if "certify" in sections:
+        from benchmarks import certify_bench
+        res["certify"] = certify_bench.run(aero, P, quick=args.quick, log=_log)
+        memory["max_rss_mb_after_certify"] = machine.max_rss_mb()
     memory["max_rss_mb"] = machine.max_rss_mb()
     memory["device_peak_bytes"] = machine.device_peak_bytes()
     res["memory"] = memory
@@ -140,6 +145,10 @@ def _targets(res: dict) -> list[dict]:
         c = res["continuation"]
         add("full C_W branch <= 5 s after compilation", c["min_s"], TARGETS["branch_s"],
             c["min_s"] <= TARGETS["branch_s"], "s")
+    if "certify" in res:
+        c = res["certify"]
+        add("certificate of the paper's case <= 60 s after compilation", c["warm_s"],
+            TARGETS["certify_s"], c["warm_s"] <= TARGETS["certify_s"], "s")
     return out
 
 
@@ -200,6 +209,11 @@ def table(res: dict) -> str:
                      f"{c['min_s']:.3f} s ({_fmt(c['points_per_s'])} pts/s) | SciPy root "
                      f"{sp['branch_s_extrapolated']:.3f} s ({_fmt(sp['points_per_s'])} pts/s) | "
                      f"{_fmt(c['speedup_vs_scipy'])}× |")
+    if "certify" in res:
+        c = res["certify"]
+        lines.append(f"| interval certificate (compile {c['compile_s']:.1f} s) | "
+                     f"{c['boxes_evaluated']:,} boxes | {c['warm_s']:.1f} s warm "
+                     f"({_fmt(c['boxes_per_s_warm'])} boxes/s), {c['n_unique']} unique | — | — |")
     return "\n".join(lines)
 
 

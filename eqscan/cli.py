@@ -1,4 +1,4 @@
-"""Command line: ``eqscan run|scan|continue|multistart|plot|info|bench`` (see README.md).
+"""Command line: ``eqscan run|scan|continue|multistart|certify|plot|info|bench`` (see README.md).
 
 Errors in the input (configuration, tables, existing outputs) end the program with exit
 status 2 and one line that names the file, key or value; nothing computed is lost (chunks
@@ -117,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--branches", metavar="FILE.h5",
                    help="cross-check against the continuation branches of this file")
     p.set_defaults(func=lambda a: _cmd_run(a, stages=("multistart",)))
+    p = _study_parser(sub, "certify", "interval certificate of the zero-gravity equilibria "
+                      "(scan, then branch and prune; docs/certify.md)")
+    p.add_argument("--seeds", metavar="SCAN.h5",
+                   help="match against the equilibria of this scan file instead of scanning")
+    p.set_defaults(func=lambda a: _cmd_run(
+        a, stages=("certify",) if a.seeds else ("scan", "certify")))
     p = sub.add_parser("bench", help="benchmark harness (python -m benchmarks); needs a checkout")
     p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the harness, e.g. --quick")
     p.set_defaults(func=_cmd_bench)

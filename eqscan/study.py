@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eqscan._settings import settings_to_dict
 from eqscan.config.loader import build_config, config_to_toml, sweep_points
 from eqscan.config.schema import AeroSettings, StudyConfig
 from eqscan.io.checkpoint import ChunkStore, partial_path, run_chunks
@@ -20,6 +21,7 @@ from eqscan.io.hdf5 import atomic_h5, write_config
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
 from eqscan.io.branches import write_branches
+from eqscan.io.certify_file import write_certify
 from eqscan.io.multistart_file import write_multistart
 from eqscan.multistart.crosscheck import branches_from_file, crosscheck
 from eqscan.multistart.run import aircraft_system, refiner, run_multistart
@@ -185,6 +187,37 @@ def _crosscheck(result, branches, index, prefixed, aero, config, u):
                       result["reference_speed_mps"], refine=refiner(system, config.multistart))
 
 
+def run_certify_stage(cases: list[Case], controls: np.ndarray | None, eq: dict | None,
+                      quiet: bool, aero_cache: dict) -> tuple[list, list[dict]]:
+    """Interval certificate for every case and control vector, each matched to the scan's
+    equilibria of the same case (``controls`` (cases, 3), ``eq`` as the scan writes it;
+    None: no scan to match). Returns (results, matches)."""
+    from eqscan.certify.run import certify_case, match_equilibria
+    results, matches, index = [], [], 0
+    for case in cases:
+        config = case.config
+        _, aero = _aero_for(config, aero_cache)
+        P = config.aircraft.nondim(0.0)
+        for u in config.controls.vectors():
+            res = certify_case(aero, P, u, config.certify.domain_deg(), config.certify.prune(),
+                               progress=None if quiet else _certify_progress(index))
+            rows = (np.flatnonzero(eq["control_index"] == index) if eq is not None
+                    else np.zeros(0, int))
+            y = eq["y"][rows] if eq is not None else np.zeros((0, 7))
+            root = eq["root"][rows] if eq is not None else np.zeros(0, int)
+            matches.append(match_equilibria(res, np.rad2deg(y[:, 0]), np.rad2deg(y[:, 1]), root,
+                                            config.certify.match_tol_deg, scan_index=rows))
+            results.append(res)
+            index += 1
+    return results, matches
+
+
+def _certify_progress(index: int):
+    import sys
+    return lambda gen, live: print(f"certify case {index}: generation {gen}, {live} live boxes",
+                                   file=sys.stderr, flush=True)
+
+
 def _problem_for(config: StudyConfig, aero_cache: dict):
     key = ("problem", config.aero, config.aircraft)
     if key not in aero_cache:
@@ -228,6 +261,15 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
         if reference is None and branches_file is not None:
             reference = branches_from_file(branches_file)
         multistart = run_multistart_stage(cases, reference, store, resume, quiet, aero_cache)
+    certified = None
+    if "certify" in stages:
+        if scan is not None:
+            controls, eq = scan["controls"], scan["equilibria"]
+        elif seeds is not None:
+            controls, eq = read_seeds(seeds)
+        else:
+            controls, eq = None, None
+        certified = run_certify_stage(cases, controls, eq, quiet, aero_cache)
     tables, _ = _aero_for(config, aero_cache)
     with atomic_h5(out_path, overwrite=overwrite) as f:
         write_provenance(f, provenance(tables.sha256))
@@ -245,5 +287,7 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
         for index, result, check in multistart or ():
             parent = f if len(multistart) == 1 else f.require_group(f"cases/case{index:04d}")
             write_multistart(parent, result, check)
+        if certified is not None:
+            write_certify(f, *certified, settings_to_dict(config.certify))
     store.remove()
     return out_path

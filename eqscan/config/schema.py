@@ -13,12 +13,13 @@ import itertools
 import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
+from eqscan.certify.prune import PruneSettings
 from eqscan.continuation.equilibrium import EquilibriumContinuationSettings
 from eqscan.model.aircraft import Aircraft
 from eqscan.multistart.run import MultistartSettings
 from eqscan.scan.driver import ScanSettings
 
-STAGES = ("scan", "continuation", "multistart")
+STAGES = ("scan", "continuation", "multistart", "certify")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,10 +63,41 @@ class ControlSettings:
 
 
 @dataclasses.dataclass(frozen=True)
+class CertifySettings:
+    """Interval certificate of the zero-gravity equilibria (eqscan certify, docs/certify.md)."""
+
+    alpha_min_deg: float = setting(-20.0, lo=-90.0, hi=90.0, unit="deg")
+    alpha_max_deg: float = setting(90.0, lo=-90.0, hi=90.0, unit="deg")
+    beta_min_deg: float = setting(-30.0, lo=-89.0, hi=89.0, unit="deg")
+    beta_max_deg: float = setting(30.0, lo=-89.0, hi=89.0, unit="deg")
+    min_width_deg: float = setting(1.0 / 32, lo=1e-9, hi=5.0, unit="deg",
+                                   doc="boxes this narrow are reported undecided, not bisected")
+    max_boxes: int = setting(2_000_000, lo=1, doc="stop bisecting past this many live boxes")
+    chunk: int = setting(4096, lo=1, hi=1 << 20, doc="boxes per compiled call")
+    match_tol_deg: float = setting(1e-9, lo=0.0, unit="deg",
+                                   doc="slack when placing the scan's equilibria in boxes")
+
+    def __post_init__(self):
+        check_settings(self, "certify.")
+        for a, b in (("alpha_min_deg", "alpha_max_deg"), ("beta_min_deg", "beta_max_deg")):
+            if getattr(self, b) <= getattr(self, a):
+                raise ConfigError(f"certify.{b} = {getattr(self, b)}: must exceed "
+                                  f"{a} = {getattr(self, a)}")
+
+    def domain_deg(self) -> tuple[float, float, float, float]:
+        return (self.alpha_min_deg, self.alpha_max_deg, self.beta_min_deg, self.beta_max_deg)
+
+    def prune(self) -> PruneSettings:
+        return PruneSettings(min_width=self.min_width_deg, max_boxes=self.max_boxes,
+                             chunk=self.chunk)
+
+
+@dataclasses.dataclass(frozen=True)
 class StudyConfig:
     """Everything one ``eqscan run`` needs."""
 
-    stages: tuple[str, ...] = setting(STAGES, doc="stages to run, in order")
+    stages: tuple[str, ...] = setting(STAGES[:3], doc="stages to run, in order (certify: "
+                                      "opt in, docs/certify.md)")
     aero: AeroSettings = dataclasses.field(default_factory=AeroSettings)
     aircraft: Aircraft = dataclasses.field(default_factory=Aircraft)
     controls: ControlSettings = dataclasses.field(default_factory=ControlSettings)
@@ -73,6 +105,7 @@ class StudyConfig:
     continuation: EquilibriumContinuationSettings = dataclasses.field(
         default_factory=EquilibriumContinuationSettings)
     multistart: MultistartSettings = dataclasses.field(default_factory=MultistartSettings)
+    certify: CertifySettings = dataclasses.field(default_factory=CertifySettings)
 
     def __post_init__(self):
         check_settings(self)

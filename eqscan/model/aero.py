@@ -298,6 +298,45 @@ def grid_tables(aero: AeroModel, alpha_deg, beta_deg, da_deg, de_deg, dr_deg, le
         beta_terms=jnp.stack([v["dclb"], v["dcnb"]]), dcm=v["dcm"], rates=rates)
 
 
+def field_weight_matrices(aero: AeroModel, da_deg, de_deg, x_cg, cbar_over_b, dr_deg=0.0):
+    """The build-up collected by table, as matrices, for enclosures on boxes (eqscan.certify).
+
+    Returns (W1, W2, W3), each (5, K_g), for the fields Cy0, Cz0, Cl0, Cm0, Cn0 without their
+    α-only and β terms: C = W1·S1 + d_lef (W2·S1 + W3·S2), with S1 the ALPHA1 × BETA1 stack
+    concat(t3_dh1 @ wd1(δe), t3_dh2 @ wd2(δe), t2_a1) and S2 = t2_a2 (ALPHA2 × BETA1): the
+    rows of :func:`_field_weights`, as :func:`_alpha_brackets` applies them.
+    """
+    wd1 = weights(aero.dh1, de_deg)
+    _, d_a, d_r = _controls(aero, LEF_MAX_DEG, da_deg, dr_deg)
+    arm = X_CG_REF - x_cg
+    field_w = _field_weights(d_a, d_r, wd1 @ aero.t_eta, arm, arm * cbar_over_b)
+    dt = aero.t2_a1.dtype
+    return tuple(_weight_matrix([field_w[f][g] for f in _GRID_FIELDS], names, dt)
+                 for g, names in enumerate((_S1, _S1, _S2)))
+
+
+#: Rate derivatives and α-only terms of Eq. (9) as (ALPHA1 × 1, ALPHA2 × d_lef) rows of
+#: the 1-D tables, with the c.g. transfer of :func:`_build_up` (arm, yaw_arm symbolic).
+RATE_FIELDS = ("Czq", "Cmq", "Cyp", "Cyr", "Clp", "Clr", "Cnp", "Cnr", "dclb", "dcnb", "dcm")
+
+
+def rate_weight_matrices(aero: AeroModel, x_cg, cbar_over_b):
+    """(W1 (11, 12), W2 (11, 9)): the fields of :data:`RATE_FIELDS` as
+    W1 t1_a1 + d_lef W2 t1_a2 (ALPHA1 and ALPHA2 1-D tables)."""
+    arm = X_CG_REF - x_cg
+    yaw = arm * cbar_over_b
+    rows = {"Czq": ({"czq": 1.0}, {"dczq_lef": 1.0}),
+            "Cmq": ({"cmq": 1.0, "czq": arm}, {"dcmq_lef": 1.0, "dczq_lef": arm}),
+            "Cyp": ({"cyp": 1.0}, {"dcyp_lef": 1.0}), "Cyr": ({"cyr": 1.0}, {"dcyr_lef": 1.0}),
+            "Clp": ({"clp": 1.0}, {"dclp_lef": 1.0}), "Clr": ({"clr": 1.0}, {"dclr_lef": 1.0}),
+            "Cnp": ({"cnp": 1.0, "cyp": -yaw}, {"dcnp_lef": 1.0, "dcyp_lef": -yaw}),
+            "Cnr": ({"cnr": 1.0, "cyr": -yaw}, {"dcnr_lef": 1.0, "dcyr_lef": -yaw}),
+            "dclb": ({"dclb": 1.0}, {}), "dcnb": ({"dcnb": 1.0}, {}), "dcm": ({"dcm": 1.0}, {})}
+    dt = aero.t1_a1.dtype
+    return (_weight_matrix([rows[f][0] for f in RATE_FIELDS], _G1_A1, dt),
+            _weight_matrix([rows[f][1] for f in RATE_FIELDS], _G1_A2, dt))
+
+
 def _beta_product(H, Wb):
     F, Na, nb = H.shape
     return (H.reshape(F * Na, nb) @ Wb.T).reshape(F, Na, Wb.shape[0])

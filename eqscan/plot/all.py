@@ -7,6 +7,7 @@ from pathlib import Path
 import h5py
 
 from eqscan.plot.branches import plot_fig2
+from eqscan.plot.certify import plot_certify
 from eqscan.plot.multistart import plot_multistart
 from eqscan.plot.scan import plot_fig1
 
@@ -21,6 +22,7 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         has_fields = "scan" in f and "sigma_q" in f["scan"]
         has_branches = "continuation/branches" in f and len(f["continuation/branches"]) > 0
         multistart_parents = multistart_groups(f)
+        n_certified = int(f["certify"].attrs["n_cases"]) if "certify" in f else 0
     if has_fields:
         for k in range(n_controls):
             suffix = "" if n_controls == 1 else f"_case{k:03d}"
@@ -31,6 +33,9 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         suffix = "" if parent == "/" else "_" + parent.rsplit("/", 1)[-1]
         written.append(plot_multistart(h5_path, out_dir / f"fig3_multistart{suffix}.png",
                                        parent=parent))
+    for k in range(n_certified):
+        suffix = "" if n_certified == 1 else f"_case{k:03d}"
+        written.append(plot_certify(h5_path, out_dir / f"fig4_certify{suffix}.png", k))
     return written
 
 
