@@ -33,6 +33,7 @@ def summary(h5_path) -> str:
     if has_branches:
         lines += _branches(h5_path)
     lines += _multistart(h5_path)
+    lines += _certify(h5_path)
     return "\n".join(lines)
 
 
@@ -99,4 +100,27 @@ def _multistart(h5_path) -> list[str]:
                            f"{np.rad2deg(c['beta_rad'][k]):9.3f} "
                            f"{int(c['symmetric'][k]):10d} {c['n_unstable'][k]:7d}  "
                            f"{branch[k] or '-'}")
+    return out
+
+
+def _certify(h5_path) -> list[str]:
+    """Per case of the interval certificate: boxes by status, certified equilibria, match."""
+    import numpy as np
+
+    from eqscan.io.certify_file import read_certify
+    with h5py.File(h5_path, "r") as f:
+        if "certify" not in f:
+            return []
+    c = read_certify(h5_path)
+    b, e, cases = c["boxes"], c["equilibria"], c["cases"]
+    out = ["\n## interval certificate (docs/certify.md)"]
+    for k in range(len(cases["n_unique"])):
+        here = b["case"] == k
+        counts = ", ".join(f"{name} {int(np.sum(here & (b['status'] == code)))}"
+                           for code, name in c["status_meanings"].items())
+        out.append(f"case {k}: {counts}; undecided area {cases['undecided_area_deg2'][k]:.4g} deg2; "
+                   f"contradictions {cases['contradictions'][k]}; complete {bool(cases['complete'][k])}")
+        for i in np.flatnonzero(e["case"] == k):
+            out.append(f"  unique p{e['root'][i]}  alpha {e['alpha_deg'][i]:9.4f}  beta "
+                       f"{e['beta_deg'][i]:9.4f}  scan row {e['scan_index'][i]}")
     return out

@@ -15,10 +15,11 @@ import eqscan  # noqa: F401  (float64)
 from eqscan.certify import cells as cl
 from eqscan.certify import dual as du
 from eqscan.certify import interval as iv
+from eqscan.certify import manufactured
 from eqscan.certify.dual import Dual
 from eqscan.certify.interval import Interval
-from eqscan.certify.prune import (EXCLUDED_F0, EXCLUDED_F1, UNDECIDED, UNIQUE, Enclosure,
-                                  PruneSettings, branch_and_prune, make_step)
+from eqscan.certify.prune import (EXCLUDED_F0, EXCLUDED_F1, UNDECIDED, UNIQUE, PruneSettings,
+                                  branch_and_prune)
 from eqscan.model.spline import evaluate
 
 RNG = np.random.default_rng(17)
@@ -168,35 +169,7 @@ def test_table_enclosure_excess_shrinks_quadratically(aero):
 
 # ---------------------------------------------------------------- branch and prune
 
-ROOTS = {0: [(math.sqrt(2), math.sqrt(2)), (-math.sqrt(2), -math.sqrt(2))],
-         1: [(1.0, 0.5), (-1.0, -0.5)]}
-
-
-def manufactured(data, lo, hi, label):
-    """Label 0: (x² + y² − 4, x − y); label 1: (x² − 1, y − x/2): two zeros each (ROOTS)."""
-    x, y = Dual.variable(lo[:, 0], hi[:, 0], 0, 2), Dual.variable(lo[:, 1], hi[:, 1], 1, 2)
-    f0 = du.where(label == 0, du.square(x) + du.square(y) - 4.0, du.square(x) - 1.0)
-    f1 = du.where(label == 0, x - y, y - x * 0.5)
-    return _enclosure(f0, f1, data)
-
-
-def _enclosure(f0, f1, narrow):
-    F = Interval(jnp.stack([f0.value.lo, f1.value.lo], -1), jnp.stack([f0.value.hi, f1.value.hi], -1))
-    J = Interval(jnp.stack([f0.grad.lo, f1.grad.lo], -2), jnp.stack([f0.grad.hi, f1.grad.hi], -2))
-    if narrow is not None:            # a deliberately wrong enclosure: shrunk about its centre
-        F = Interval(F.mid - narrow * F.width / 2, F.mid + narrow * F.width / 2)
-    n = F.lo.shape[0]
-    return Enclosure(F, J, jnp.zeros(n, bool), jnp.ones(n, bool), jnp.zeros(n, jnp.int32))
-
-
-STEP = make_step(jax.jit(manufactured))
-
-
-def _tiling():
-    e = np.linspace(-3, 3, 6)          # no known zero on a tile edge
-    A, B = np.meshgrid(e[:-1], e[:-1], indexing="ij")
-    lo = np.stack([A.ravel(), B.ravel()], 1)
-    return np.concatenate([lo, lo]), np.concatenate([lo, lo]) + 1.2, np.repeat([0, 1], lo.shape[0])
+STEP, ROOTS, _tiling = manufactured.STEP, manufactured.ROOTS, manufactured.tiling
 
 
 def _holding(res, label, point):
