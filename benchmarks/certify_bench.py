@@ -21,7 +21,7 @@ QUICK_DOMAIN = (35.0, 40.0, 6.0, 12.0)
 
 def run(aero, P, *, quick: bool, log, min_width_deg: float = 1.0 / 32) -> dict:
     domain = QUICK_DOMAIN if quick else PAPER_DOMAIN
-    settings = PruneSettings(min_width=min_width_deg, chunk=4096)
+    settings = PruneSettings(min_width=min_width_deg)
     runs = []
     for attempt in ("first (compile + run)", "warm"):
         load = os.getloadavg()[0]

@@ -16,7 +16,8 @@ from eqscan.scan.reduced import sigma
 
 pytestmark = pytest.mark.slow
 U0 = Controls(0.0, 0.0, 0.0)
-CHUNK = 1024
+CHUNK = 512
+N = 2 * CHUNK        # the prune evaluates a chunk's boxes and centres together: same shapes
 #: the scan's equilibria at u = 0 (docs/scan.md), (α, β) deg and root, to locate them
 SCAN_EQ = {"alpha": [32.486, 32.650, 37.703, 38.851], "beta": [-17.859, 13.295, 9.315, -11.326],
            "root": [2, 2, 2, 1]}
@@ -41,14 +42,14 @@ def _random_boxes(aero, rng, n, frac):
 
 
 def test_sigma_enclosure_holds_point_values_and_autodiff_jacobian(aero, P, problem, rng):
-    """At 16 random points of each of 1024 random boxes (sizes 1/1 … 1/100 of a cell),
+    """At 16 random points of each of 2048 random boxes (sizes 1/1 … 1/100 of a cell),
     both roots: σ_q, σ_r of the scan's model lie in the enclosure wherever Δ > 0 there, and
     jax.jacfwd of σ (per rad, scaled to per deg) lies in the interval Jacobian where the
     box is smooth."""
-    lo, hi = _random_boxes(aero, rng, CHUNK, rng.choice([1.0, 0.1, 0.01], CHUNK)[:, None])
-    root = rng.integers(0, 2, CHUNK)
-    enc = jax.jit(sigma_enclosure)(problem, jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(root))
-    t = rng.uniform(size=(CHUNK, 16, 2))
+    lo, hi = _random_boxes(aero, rng, N, rng.choice([1.0, 0.1, 0.01], N)[:, None])
+    root = rng.integers(0, 2, N)
+    enc = sigma_enclosure(problem, jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(root))
+    t = rng.uniform(size=(N, 16, 2))
     pts = lo[:, None, :] + t * (hi - lo)[:, None, :]
     sq, sr, delta = (np.asarray(v) for v in sigma_points(
         aero, P, U0, pts[..., 0], pts[..., 1], np.repeat(root[:, None], 16, 1)))
@@ -68,10 +69,10 @@ def test_sigma_enclosure_holds_point_values_and_autodiff_jacobian(aero, P, probl
 
 def test_sigma_enclosure_width_is_first_order(aero, problem, rng):
     """Halving smooth boxes about a fixed corner halves the enclosure widths (order 1)."""
-    lo, hi = _random_boxes(aero, rng, CHUNK, 0.2)
-    root = rng.integers(0, 2, CHUNK)
-    f = jax.jit(sigma_enclosure)
-    widths, smooth = [], np.ones(CHUNK, bool)
+    lo, hi = _random_boxes(aero, rng, N, 0.2)
+    root = rng.integers(0, 2, N)
+    f = sigma_enclosure
+    widths, smooth = [], np.ones(N, bool)
     for frac in (1.0, 0.5, 0.25):
         e = f(problem, jnp.asarray(lo), jnp.asarray(lo + frac * (hi - lo)), jnp.asarray(root))
         smooth &= np.asarray(e.smooth)
@@ -108,3 +109,26 @@ def test_paper_case_certifies_the_scan_and_reports_the_rest(aero, P):
     area = res.undecided_area_deg2()
     assert area < 0.01 * 110 * 60 * 2
     assert np.sum(res.boxes.status == UNIQUE) + np.sum(res.boxes.status == UNDECIDED) >= 1
+
+
+def test_cli_certify_writes_group_figure_and_summary(tmp_path, tables):
+    """eqscan certify on a coarse scan and a window: /certify beside /scan, matched to the
+    scan's equilibrium C, a figure, and the info summary."""
+    import h5py
+
+    from eqscan.cli import main
+    from eqscan.io.certify_file import read_certify
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[scan.grid]\nalpha_min_deg = 30.0\nalpha_max_deg = 45.0\n'
+                   'beta_min_deg = 0.0\nbeta_max_deg = 15.0\nstep_deg = 0.5\n'
+                   f'[certify]\nalpha_min_deg = 35.0\nalpha_max_deg = 40.0\nbeta_min_deg = 6.0\n'
+                   f'beta_max_deg = 12.0\nmin_width_deg = {1 / 64}\nchunk = {CHUNK}\n'
+                   'match_tol_deg = 1e-6\n')
+    out = tmp_path / "c.h5"
+    assert main(["certify", str(cfg), "-o", str(out), "-q"]) == 0
+    c = read_certify(out)
+    with h5py.File(out, "r") as f:
+        assert "scan" in f and "certify" in f
+    assert c["cases"]["n_unique"][0] == 1 and c["cases"]["contradictions"][0] == 0
+    assert c["equilibria"]["scan_index"][0] >= 0
+    assert (tmp_path / "c_figures" / "fig4_certify.png").is_file()

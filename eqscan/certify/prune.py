@@ -66,7 +66,7 @@ class PruneSettings:
     min_width: float = setting(1.0 / 64, lo=1e-12, doc="boxes this narrow (both sides, in "
                                "the unknowns' units) are not bisected further")
     max_boxes: int = setting(2_000_000, lo=1, doc="stop bisecting past this many live boxes")
-    chunk: int = setting(2048, lo=1, hi=1 << 20, doc="boxes per compiled call")
+    chunk: int = setting(512, lo=1, hi=1 << 20, doc="boxes per compiled call")
 
     def __post_init__(self):
         check_settings(self, "certify.prune.")

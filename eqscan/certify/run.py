@@ -106,9 +106,12 @@ def match_equilibria(result: CertifyResult, alpha_deg, beta_deg, root, tol_deg=1
     ids = np.arange(len(r)) if scan_index is None else np.asarray(scan_index)
     cert_scan = np.array([int(ids[np.flatnonzero(scan_box == k)[0]]) if np.any(scan_box == k)
                           else -1 for k in cert["box"]], dtype=np.int64)
+    a0, a1, b0, b1 = result.domain_deg
+    in_domain = ((alpha_deg >= a0) & (alpha_deg <= a1) & (beta_deg >= b0) & (beta_deg <= b1))
     return dict(scan_index=np.arange(len(r)) if scan_index is None else np.asarray(scan_index),
+                scan_in_domain=in_domain,
                 scan_unique_box=scan_box, scan_in_undecided=undecided.any(1),
                 contradiction=np.flatnonzero(excluded.any(1) & ~uniq.any(1)),
                 certified_scan_index=cert_scan,
-                complete=bool(np.all(scan_box >= 0) and np.all(cert_scan >= 0)
+                complete=bool(np.all((scan_box >= 0) | ~in_domain) and np.all(cert_scan >= 0)
                               and result.undecided_area_deg2() == 0.0))

@@ -73,7 +73,7 @@ class CertifySettings:
     min_width_deg: float = setting(1.0 / 32, lo=1e-9, hi=5.0, unit="deg",
                                    doc="boxes this narrow are reported undecided, not bisected")
     max_boxes: int = setting(2_000_000, lo=1, doc="stop bisecting past this many live boxes")
-    chunk: int = setting(4096, lo=1, hi=1 << 20, doc="boxes per compiled call")
+    chunk: int = setting(512, lo=1, hi=1 << 20, doc="boxes per compiled call")
     match_tol_deg: float = setting(1e-9, lo=0.0, unit="deg",
                                    doc="slack when placing the scan's equilibria in boxes")
 
