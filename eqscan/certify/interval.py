@@ -84,7 +84,7 @@ class Interval:
         if _is_dual(other):
             return NotImplemented
         o = lift(other)
-        return Interval(_nan_to(down(self.lo + o.lo), -jnp.inf), _nan_to(up(self.hi + o.hi), jnp.inf))
+        return _fenced(_nan_to(down(self.lo + o.lo), -jnp.inf), _nan_to(up(self.hi + o.hi), jnp.inf))
 
     __radd__ = __add__
 
@@ -104,14 +104,14 @@ class Interval:
                       _times(self.hi, o.lo), _times(self.hi, o.hi))
         lo = jnp.minimum(jnp.minimum(a, b), jnp.minimum(c, d))
         hi = jnp.maximum(jnp.maximum(a, b), jnp.maximum(c, d))
-        return Interval(_nan_to(down(lo), -jnp.inf), _nan_to(up(hi), jnp.inf))
+        return _fenced(_nan_to(down(lo), -jnp.inf), _nan_to(up(hi), jnp.inf))
 
     __rmul__ = __mul__
 
     def reciprocal(self) -> "Interval":
         bad = self.contains_zero() | jnp.isnan(self.lo) | jnp.isnan(self.hi)
-        return Interval(jnp.where(bad, -jnp.inf, down(1.0 / self.hi)),
-                        jnp.where(bad, jnp.inf, up(1.0 / self.lo)))
+        return _fenced(jnp.where(bad, -jnp.inf, down(1.0 / self.hi)),
+                       jnp.where(bad, jnp.inf, up(1.0 / self.lo)))
 
     def __truediv__(self, other) -> "Interval":
         if _is_dual(other):
@@ -120,6 +120,18 @@ class Interval:
 
     def __rtruediv__(self, other) -> "Interval":
         return lift(other) * self.reciprocal()
+
+
+def _fenced(lo, hi) -> "Interval":
+    """The result of one operation, kept out of its consumers' fusions.
+
+    Every endpoint feeds several products and both widenings of the next operation; left to
+    itself XLA fuses whole chains and recomputes shared producers per consumer, which grew
+    compile and run time exponentially with the depth of σ's formula. The barrier makes
+    each interval operation one small fused kernel.
+    """
+    lo, hi = jax.lax.optimization_barrier((lo, hi))
+    return Interval(lo, hi)
 
 
 def _times(x, y):
@@ -145,13 +157,13 @@ def square(x: Interval) -> Interval:
     """x² without the dependency of x·x: [0, max] when x ∋ 0."""
     a, b = x.lo * x.lo, x.hi * x.hi
     lo = jnp.where(x.contains_zero(), 0.0, down(jnp.minimum(a, b)))
-    return Interval(jnp.maximum(lo, 0.0), up(jnp.maximum(a, b)))
+    return _fenced(jnp.maximum(lo, 0.0), up(jnp.maximum(a, b)))
 
 
 def sqrt(x: Interval) -> Interval:
     """√x over the part of x that is ≥ 0 (the caller decides what x < 0 means)."""
-    return Interval(jnp.maximum(down(jnp.sqrt(jnp.maximum(x.lo, 0.0))), 0.0),
-                    up(jnp.sqrt(jnp.maximum(x.hi, 0.0))))
+    return _fenced(jnp.maximum(down(jnp.sqrt(jnp.maximum(x.lo, 0.0))), 0.0),
+                   up(jnp.sqrt(jnp.maximum(x.hi, 0.0))))
 
 
 def _hits(x: Interval, phase):
@@ -166,8 +178,8 @@ def cos(x: Interval) -> Interval:
     lo = jnp.where(_hits(x, jnp.pi), -1.0, jnp.minimum(a, b) - TRIG_ABS)
     hi = jnp.where(_hits(x, 0.0), 1.0, jnp.maximum(a, b) + TRIG_ABS)
     wide = (x.hi - x.lo) >= 2 * jnp.pi
-    return Interval(jnp.where(wide, -1.0, jnp.maximum(lo, -1.0)),
-                    jnp.where(wide, 1.0, jnp.minimum(hi, 1.0)))
+    return _fenced(jnp.where(wide, -1.0, jnp.maximum(lo, -1.0)),
+                   jnp.where(wide, 1.0, jnp.minimum(hi, 1.0)))
 
 
 def sin(x: Interval) -> Interval:
