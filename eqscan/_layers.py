@@ -13,7 +13,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("tables", ("eqscan.model.tables", "eqscan.model.spline")),
     ("aero", ("eqscan.model.aero",)),
     ("eom", ("eqscan.model",)),                      # aircraft, eom, eom_si
-    ("scan/solve", ("eqscan.solve", "eqscan.scan")),  # residuals, Newton, the α–β scan
+    ("scan/solve", ("eqscan.solve", "eqscan.scan", "eqscan.certify")),  # residuals, Newton, the α–β scan
     ("continuation/multistart", ("eqscan.continuation", "eqscan.multistart")),
     ("io", ("eqscan.io", "eqscan.results")),          # HDF5 layouts; typed results
     ("config", ("eqscan.config",)),                   # TOML onto the stages' settings
