@@ -76,6 +76,21 @@ def _cmd_run(args, stages=None) -> int:
     return 0
 
 
+def _cmd_bifurcation(args) -> int:
+    """``eqscan bifurcation CONFIG``: the ``[bifurcation]`` study, one file, its figures."""
+    from eqscan.bifurcation_study import plot_bifurcation, run_bifurcation
+    config, _, _ = _load(args)
+    out = Path(args.output) if args.output else _default_out(args.config)
+    check_output_target(out, args.overwrite)
+    res = run_bifurcation(config, out, overwrite=args.overwrite)
+    print(f"wrote {out}: {len(res.diagrams)} diagram(s), {len(res.curves)} curve(s)",
+          file=sys.stderr)
+    if not args.no_figures:
+        for png in plot_bifurcation(out, args.figures or out.with_name(out.stem + "_figures")):
+            print(f"wrote {png}", file=sys.stderr)
+    return 0
+
+
 def _cmd_bench(args) -> int:
     root = Path(__file__).resolve().parents[1]
     if not (root / "benchmarks" / "__main__.py").is_file():
@@ -236,6 +251,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--branches", metavar="FILE.h5",
                    help="cross-check against the continuation branches of this file")
     p.set_defaults(func=lambda a: _cmd_run(a, stages=("multistart",)))
+    p = sub.add_parser("bifurcation", help="one- and two-parameter bifurcation diagrams of the "
+                                           "[bifurcation] starts in the controls")
+    p.add_argument("config")
+    p.add_argument("-o", "--output", help="result file (default out/<config>.h5)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing result file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--aerodata", help="table directory")
+    p.add_argument("--figures", help="figure folder (default <output>_figures)")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.set_defaults(func=_cmd_bifurcation)
     p = sub.add_parser("bench", help="benchmark harness (python -m benchmarks); needs a checkout")
     p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the harness, e.g. --quick")
     p.set_defaults(func=_cmd_bench)

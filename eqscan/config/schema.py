@@ -13,6 +13,7 @@ import itertools
 import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
+from eqscan.continuation.aircraft_bifurcation import AircraftBifurcationSettings
 from eqscan.continuation.equilibrium import EquilibriumContinuationSettings
 from eqscan.model.aircraft import Aircraft
 from eqscan.multistart.run import MultistartSettings
@@ -73,6 +74,8 @@ class StudyConfig:
     continuation: EquilibriumContinuationSettings = dataclasses.field(
         default_factory=EquilibriumContinuationSettings)
     multistart: MultistartSettings = dataclasses.field(default_factory=MultistartSettings)
+    bifurcation: AircraftBifurcationSettings = dataclasses.field(
+        default_factory=AircraftBifurcationSettings)
 
     def __post_init__(self):
         check_settings(self)
