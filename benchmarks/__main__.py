@@ -36,7 +36,8 @@ def _parser() -> argparse.ArgumentParser:
                         "(default 200, quick 20)")
     p.add_argument("--sections", default="scan,multistart,continuation",
                    help="comma-separated subset of scan, multistart, continuation, "
-                        "bifurcation (opt-in: generic diagram and fold curve)")
+                        "bifurcation (opt-in: generic diagram and fold curve), "
+                        "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy)")
     return p
 
 
@@ -81,6 +82,9 @@ def run(args) -> dict:
     if "bifurcation" in sections:
         from benchmarks import bifurcation_bench
         res["bifurcation"] = bifurcation_bench.run(quick=args.quick, log=_log)
+    if "f16_bifurcation" in sections:
+        from benchmarks import f16_bifurcation_bench
+        res["f16_bifurcation"] = f16_bifurcation_bench.run(aero, quick=args.quick, log=_log)
     memory["max_rss_mb"] = machine.max_rss_mb()
     memory["device_peak_bytes"] = machine.device_peak_bytes()
     res["memory"] = memory
@@ -208,6 +212,12 @@ def table(res: dict) -> str:
         lines.append(f"| {key.replace('_', ' ')}: {r['problem']} (compile {r['compile_s']:.1f} s) | "
                      f"{r['n_points']} points | {r['min_s']:.3f} s ({_fmt(r['points_per_s'])} pts/s) "
                      f"| — | — |")
+    for key, r in res.get("f16_bifurcation", {}).items():
+        sp = r["scipy"]
+        lines.append(f"| F-16 {key.replace('_', ' ')} (compile {r['compile_s']:.1f} s) | "
+                     f"{r['n_points']} points | {r['min_s']:.3f} s ({_fmt(r['points_per_s'])} pts/s)"
+                     f" | SciPy root {sp['s']:.3f} s ({_fmt(sp['points_per_s'])} pts/s) | "
+                     f"{_fmt(r['speedup_vs_scipy'])}× |")
     return "\n".join(lines)
 
 

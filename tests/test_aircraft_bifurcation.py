@@ -72,7 +72,8 @@ def test_start_that_is_not_an_equilibrium_is_refused(aero, aircraft):
 
 
 _rhs = jax.jit(lambda aero, P, x, u, C_T: eom.rhs(aero, P, x, eom.Controls(*u), C_T))
-_rhs_si = jax.jit(lambda aero, ac, X, u, T: eom_si.rhs_si(aero, ac, X, eom.Controls(*u), T))
+_rhs_si = jax.jit(lambda aero, ac, X, u, T: eom_si.rhs_si(aero, ac, X, eom.Controls(*u), T),
+                  static_argnums=1)
 
 
 def _independent_residuals(aero, aircraft, x, V_ref, u, T) -> tuple[float, float]:
