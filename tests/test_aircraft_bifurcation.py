@@ -20,6 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.interpolate import CubicSpline
+from scipy.optimize import minimize_scalar
 
 from eqscan._settings import ConfigError
 from eqscan.continuation import continue_branch
@@ -149,8 +151,10 @@ def test_curve_point_is_a_fold_of_the_de_branch_at_its_own_dr(cp, fold_curve):
     ctx_i = dataclasses.replace(ctx, theta0=ctx.theta0 + p2 * d2)
     s = SETTINGS.core(*cp.bounds_deg)
     s = dataclasses.replace(s, ds=0.05, ds_max=0.05, max_steps=6, detect_hopf=False)
-    sides = [continue_branch(ab.complete_model, c.x[i], p1, dataclasses.replace(s, direction=d),
-                             args=(ctx_i,), x_scale=cp.x_scale) for d in (1, -1)]
+    v = c.branch.x[i, c.x.shape[1]:2 * c.x.shape[1]]          # null vector of df/dx there
+    sides = [continue_branch(ab.complete_model, c.x[i], p1, s, args=(ctx_i,),
+                             x_scale=cp.x_scale, tangent0=np.append(sign * v, 0.0))
+             for sign in (1.0, -1.0)]
     lams = np.concatenate([b.lam[1:] for b in sides])
     assert len(lams) >= 8
     assert np.all(lams - p1 > 1e-6) or np.all(lams - p1 < -1e-6)
@@ -171,14 +175,14 @@ def test_fold_curve_traced_from_its_end_is_the_same_curve(cp, fold_curve):
     lo, hi = np.sort(c.p[[0, -1], 1])
     inside = zb[(back.p[:, 1] > lo) & (back.p[:, 1] < hi)]
     assert len(inside) >= 5
-    for q in inside:                           # distance to the first curve's polyline
-        d = np.min([_segment_distance(q, za[k], za[k + 1]) for k in range(len(za) - 1)])
-        assert d <= 1e-5
-
-
-def _segment_distance(q, a, b) -> float:
-    t = np.clip(np.dot(q - a, b - a) / max(np.dot(b - a, b - a), 1e-300), 0.0, 1.0)
-    return float(np.linalg.norm(q - (a + t * (b - a))))
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(za, axis=0), axis=1))])
+    spline = CubicSpline(arc, za)              # the first curve, chord error O(ds^4)
+    for q in inside:
+        k = int(np.argmin(np.linalg.norm(za - q, axis=1)))
+        lo_s, hi_s = arc[max(k - 1, 0)], arc[min(k + 1, len(arc) - 1)]
+        best = minimize_scalar(lambda t: np.linalg.norm(spline(t) - q), bounds=(lo_s, hi_s),
+                               method="bounded", options={"xatol": 1e-10})
+        assert best.fun <= 1e-5
 
 
 @pytest.mark.slow
