@@ -27,7 +27,6 @@ control (:func:`two_parameter_model`): p1 = δe, p2 = δr or δa, at the same fi
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
 import jax
@@ -41,7 +40,7 @@ from eqscan.continuation.diagram import Diagram, bifurcation_diagram
 from eqscan.continuation.equilibrium import (EquilibriumContinuationSettings, EquilibriumProblem,
                                              EquilibriumStart, _thrust_point, checked_formulation)
 from eqscan.continuation.settings import ContinuationSettings
-from eqscan.model.eom import STATE_NAMES, rhs
+from eqscan.model.eom import rhs
 
 #: (name, units, long name) of the thrust-family unknowns (at V_ref: v = V/V_ref, rates at V_ref).
 STATE_VARIABLES = (("v", "1", "speed / V_ref"), ("alpha", "rad", "angle of attack"),
@@ -168,11 +167,6 @@ class ControlProblem:
         f = self.form
         return np.asarray(_eig_jit(f.eig_fn, jnp.asarray(x), jnp.asarray(lam_deg / f.spec.lam_scale),
                                    f.ctx))
-
-
-@jax.jit
-def _residual_jit(x, lam, c):
-    return complete_model(x, lam, c)
 
 
 def _eig_jit_impl(eig_fn, x, lam, c):
