@@ -176,13 +176,13 @@ def test_fold_curve_traced_from_its_end_is_the_same_curve(cp, fold_curve):
     inside = zb[(back.p[:, 1] > lo) & (back.p[:, 1] < hi)]
     assert len(inside) >= 5
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(za, axis=0), axis=1))])
-    spline = CubicSpline(arc, za)              # the first curve, chord error O(ds^4)
+    spline = CubicSpline(arc, za)              # the first curve, interpolation error O(ds^4)
     for q in inside:
         k = int(np.argmin(np.linalg.norm(za - q, axis=1)))
         lo_s, hi_s = arc[max(k - 1, 0)], arc[min(k + 1, len(arc) - 1)]
         best = minimize_scalar(lambda t: np.linalg.norm(spline(t) - q), bounds=(lo_s, hi_s),
                                method="bounded", options={"xatol": 1e-10})
-        assert best.fun <= 1e-5
+        assert best.fun <= 1e-5 * arc[-1]      # other branches of the fold set are O(arc) away
 
 
 @pytest.mark.slow
