@@ -20,8 +20,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.interpolate import CubicSpline
-from scipy.optimize import minimize_scalar
 
 from eqscan._settings import ConfigError
 from eqscan.continuation import continue_branch
@@ -175,14 +173,17 @@ def test_fold_curve_traced_from_its_end_is_the_same_curve(cp, fold_curve):
     lo, hi = np.sort(c.p[[0, -1], 1])
     inside = zb[(back.p[:, 1] > lo) & (back.p[:, 1] < hi)]
     assert len(inside) >= 5
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(za, axis=0), axis=1))])
-    spline = CubicSpline(arc, za)              # the first curve, interpolation error O(ds^4)
-    for q in inside:
-        k = int(np.argmin(np.linalg.norm(za - q, axis=1)))
-        lo_s, hi_s = arc[max(k - 1, 0)], arc[min(k + 1, len(arc) - 1)]
-        best = minimize_scalar(lambda t: np.linalg.norm(spline(t) - q), bounds=(lo_s, hi_s),
-                               method="bounded", options={"xatol": 1e-10})
-        assert best.fun <= 1e-5 * arc[-1]      # other branches of the fold set are O(arc) away
+    one = dataclasses.replace(spec_s, max_steps=1)
+    for j in np.linspace(0, len(inside) - 1, 5).astype(int):
+        q, p2q = inside[j], inside[j][-1]
+        seg = [k for k in range(len(c) - 1) if (c.p[k, 1] - p2q) * (c.p[k + 1, 1] - p2q) <= 0]
+        k = min(seg, key=lambda k: np.linalg.norm(za[k] - q))
+        t = (p2q - c.p[k, 1]) / (c.p[k + 1, 1] - c.p[k, 1])
+        x_t, p1_t = (1 - t) * c.x[k] + t * c.x[k + 1], (1 - t) * c.p[k, 0] + t * c.p[k + 1, 0]
+        # the first curve between its points k, k+1, corrected onto the fold set at p2 = p2q
+        on_first = continue_fold(ab.two_parameter_model, x_t, (p1_t, p2q), one, args=(ctx, d2),
+                                 x_scale=cp.x_scale, both_ways=False)
+        assert np.max(np.abs(z(on_first)[0] - q)) <= 1e-8
 
 
 @pytest.mark.slow
