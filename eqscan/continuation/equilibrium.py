@@ -57,7 +57,7 @@ from eqscan.continuation.aircraft_parameters import (CONTROLS, PARAMETERS, THETA
                                                      check_range, controls_of, parameter_spec,
                                                      static_groups, theta_vector)
 from eqscan.continuation.arclength import continue_branch
-from eqscan.continuation.branch import Branch, EndStatus
+from eqscan.continuation.branch import INTERVAL_KINDS, Branch, EndStatus
 from eqscan.continuation.settings import ContinuationSettings
 from eqscan.continuation.special import eigen_crossings
 from eqscan.model.aero import AeroModel
@@ -616,7 +616,7 @@ def checked_formulation(problem: EquilibriumProblem, start: EquilibriumStart,
 
 
 # ------------------------------------------------------------------ running
-_INTERVAL = ("fold", "hopf", "branch_point", "thrust_fold")
+_INTERVAL = (*INTERVAL_KINDS, "thrust_fold")
 
 
 def _physical_special(form: _Formulation, p) -> EquilibriumSpecialPoint:
