@@ -395,7 +395,7 @@ def test_bad_seed_and_branch_files(config, tmp_path, capsys, kind, command, opti
 
 @pytest.mark.parametrize("tree, key", [
     ({"continuation": {"V_min_mps": 300.0}}, "continuation.V_min_mps = 300.0"),
-    ({"continuation": {"param_min": 3.0}}, "continuation.param_min = 3.0"),
+    ({"continuation": {"param_min": 3.0, "param_max": 2.0}}, "continuation.param_min = 3.0"),
     ({"continuation": {"arclength": {"ds": 1.0}}}, "continuation.arclength.ds = 1.0"),
     ({"multistart": {"grid": {"v_range_ft_s": [500.0, 100.0]}}},
      "multistart.grid.v_range_ft_s = (500.0, 100.0)"),
