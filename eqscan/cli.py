@@ -20,7 +20,7 @@ from eqscan.io.checkpoint import CheckpointError
 from eqscan.io.hdf5 import SchemaError
 from eqscan.io.lock import OutputError, OutputLock, check_output_target
 from eqscan.io.result_check import ResultFileError, check_result_file, reading
-from eqscan.io.signals import Terminated, raise_terminated
+from eqscan.io.signals import Terminated, clear_signals, raise_terminated
 from eqscan.limits import GIB, Limits, ResourceError
 from eqscan.model.tables import TableError, read_text_limited
 
@@ -296,10 +296,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     enable_compilation_cache()
     import signal
+    clear_signals()
     try:
-        previous = signal.signal(signal.SIGTERM, raise_terminated)
-    except ValueError:          # not the main thread: leave SIGTERM alone
-        previous = None
+        previous = {s: signal.signal(s, raise_terminated) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:          # not the main thread: leave the handlers alone
+        previous = {}
     try:
         return args.func(args)
     except _INPUT_ERRORS as exc:
@@ -311,8 +312,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from eqscan.io.checkpoint import ChunkStore, partial_path, run_chunks
 from eqscan.io.hdf5 import atomic_h5, write_config
 from eqscan.io.lock import OutputError, OutputLock, check_output_target, remove_stale_temporaries
 from eqscan.io.result_check import check_result_file, reading
-from eqscan.io.signals import deferred_interrupts
+from eqscan.io.signals import deferred_interrupts, raise_if_signalled
 from eqscan.limits import MAX_CASES, Limits, check_resources, estimate
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
@@ -161,6 +161,7 @@ def run_continuation_stage(cases: list[Case], controls: np.ndarray, eq: dict, qu
                 label=branch_label(label, flip, int(case) if controls.shape[0] > 1 else None),
                 seed_index=i))
             prog.update()
+            raise_if_signalled()
     prog.close()
     return branches
 
@@ -337,6 +338,7 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
         branches += run_parameter_stage(late, preflighted, cases, seed_list, branches,
                                         multistart, quiet, aero_cache)
     tables, _ = _aero_for(config, aero_cache)
+    raise_if_signalled()
     try:
         with deferred_interrupts() as pending:
             _write_result(out_path, overwrite, pending, tables, config, stages, sweeps,

@@ -1,5 +1,5 @@
 """Fault injection (issue 16), the slow part: real processes killed with SIGKILL and
-SIGTERM at random moments of the scan and multistart stages, then resumed, give the same
+SIGTERM at random moments of the scan, continuation and multistart stages, then resumed, give the same
 file as an uninterrupted run; a second writer is refused while the first runs; signals
 and a full disk during the final write; a property-based fuzz of configurations and
 ``--set`` values never ends in a traceback."""
@@ -21,7 +21,7 @@ from eqscan import cli
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
-TINY = """stages = ["scan", "multistart"]
+TINY = """stages = ["scan", "continuation", "multistart"]
 [scan.grid]
 alpha_min_deg = 30.0
 alpha_max_deg = 40.0
@@ -73,6 +73,9 @@ def _assert_same_file(a: Path, b: Path) -> None:
             np.testing.assert_array_equal(ca[key], cb[key], err_msg=key)
 
 
+STAGES = ("scan", "continuation", "multistart")
+
+
 def _env(tmp_path):
     return {**os.environ, "PYTHONPATH": str(ROOT),
             "EQSCAN_JAX_CACHE": os.environ.get("EQSCAN_JAX_CACHE", str(tmp_path / "jax"))}
@@ -85,12 +88,14 @@ def _start(tmp_path, cfg, out, *extra):
 
 
 def _kill_during(proc, stage: str, sig: int, rng: random.Random, max_delay_s: float) -> list:
-    """Send ``sig`` a random time after ``proc`` reports progress of ``stage``; return its
-    stderr lines. The stage is then running (or, at the longest delays, just finished)."""
+    """Send ``sig`` a random time after ``proc`` reports progress of ``stage`` (or of a later
+    stage, should that one finish between two progress lines); return its stderr lines. The
+    stage is then running (or, at the longest delays, just finished)."""
+    later = STAGES[STAGES.index(stage):]
     lines = []
     for line in proc.stderr:
         lines.append(line)
-        if line.startswith(f"{stage}:"):
+        if line.startswith(tuple(f"{s}:" for s in later)):
             time.sleep(rng.uniform(0.0, max_delay_s))
             proc.send_signal(sig)
             break
@@ -121,6 +126,9 @@ def test_killed_and_terminated_runs_resume_to_the_same_file(tmp_path):
     proc = _start(tmp_path, cfg, out)
     _kill_during(proc, "scan", signal.SIGKILL, rng, 2.5)
     assert proc.returncode == -signal.SIGKILL, f"seed {seed}"
+    proc = _start(tmp_path, cfg, out, "--resume")
+    lines = _kill_during(proc, "continuation", signal.SIGKILL, rng, 1.0)
+    assert proc.returncode == -signal.SIGKILL, f"seed {seed}: {''.join(lines)}"
     proc = _start(tmp_path, cfg, out, "--resume")
     lines = _kill_during(proc, "multistart", signal.SIGTERM, rng, 3.0)
     assert proc.returncode == 143, f"seed {seed}: {''.join(lines)}"

@@ -427,3 +427,29 @@ def test_set_and_sweep_errors_name_their_option(config, tmp_path, capsys):
                        "--sweep", "scan.grid.alpha_max_deg=-30:-25:2"], capsys)
     assert line.startswith("eqscan: error: --sweep scan.grid.alpha_max_deg=-30.0 (with ")
     assert "--set" not in line
+
+
+# ----------------------------------------------------------------------------- 6. signals
+
+def test_a_signal_swallowed_by_a_callback_stops_the_run_at_the_next_chunk(tmp_path):
+    """Python ignores an exception raised in a callback (seen: SIGTERM landing in XLA's GC
+    hook, the run went on and exited 0); the handler remembers the signal and the chunk
+    loop raises it before the next chunk, with the chunk in hand saved."""
+    from eqscan.io.signals import Terminated, clear_signals, raise_terminated
+    clear_signals()
+    store = ChunkStore(tmp_path / "o.h5.partial")
+
+    def compute(i):
+        if i == 1:
+            try:                                   # what "Exception ignored in" amounts to
+                raise_terminated(signal.SIGTERM, None)
+            except Terminated:
+                pass
+        return {"x": np.array([float(i)])}
+    try:
+        with pytest.raises(Terminated):
+            run_chunks("s", 4, compute, store, resume=False)
+        assert [store.done("s", i) for i in range(4)] == [True, True, False, False]
+    finally:
+        clear_signals()
+    assert run_chunks("s", 4, compute, store, resume=True)[3]["x"].tolist() == [3.0]

@@ -34,6 +34,7 @@ import h5py
 import numpy as np
 
 from eqscan.io.hdf5 import atomic_h5
+from eqscan.io.signals import raise_if_signalled
 
 _MARKER = "eqscan-checkpoint.json"
 _STAGE_RE = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -289,6 +290,7 @@ def run_chunks(stage: str, n_chunks: int, compute: Callable[[int], Mapping[str, 
         report(n_done, n_chunks)
     results, count = [], n_done
     for i in range(n_chunks):
+        raise_if_signalled()            # a SIGINT/SIGTERM swallowed inside a callback
         data = store.load_verified(stage, i)
         if data is not None:
             results.append(data)

@@ -18,13 +18,32 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, handled like SIGINT (finished chunks kept) but exiting with 143."""
 
 
-def raise_terminated(signum, frame) -> None:
-    """SIGTERM handler: raise :class:`Terminated` in the main thread."""
-    raise Terminated()
+_RECEIVED: list[int] = []
 
 
 def _exception_for(signum: int) -> KeyboardInterrupt:
     return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def raise_terminated(signum, frame) -> None:
+    """SIGINT/SIGTERM handler: raise KeyboardInterrupt or :class:`Terminated` in the main
+    thread, and remember the signal. Python ignores an exception raised while it runs a
+    callback (a garbage-collection hook of XLA, a weakref finaliser): the run would go on
+    and exit 0, so :func:`raise_if_signalled` raises it again at the next safe point."""
+    _RECEIVED.append(signum)
+    raise _exception_for(signum)
+
+
+def raise_if_signalled() -> None:
+    """Raise a signal received by :func:`raise_terminated` whose exception was swallowed
+    (called between checkpoint units)."""
+    if _RECEIVED:
+        raise _exception_for(_RECEIVED[-1])
+
+
+def clear_signals() -> None:
+    """Forget received signals (at the start of a command run in this process)."""
+    _RECEIVED.clear()
 
 
 class _Pending:
