@@ -7,14 +7,9 @@ import pytest
 
 from eqscan import cli
 from eqscan.scan.driver import ScanJob
+from _small import small_sets
 
-SMALL = ["scan.grid.alpha_min_deg=30.0", "scan.grid.alpha_max_deg=40.0",
-         "scan.grid.beta_min_deg=-20.0", "scan.grid.beta_max_deg=16.0",
-         "scan.grid.step_deg=0.25", "scan.grid.chunk_rows=8"]
-
-
-def _sets(extra=()):
-    return [a for s in [*SMALL, *extra] for a in ("--set", s)]
+_sets = small_sets
 
 
 @pytest.fixture

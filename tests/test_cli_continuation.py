@@ -5,11 +5,9 @@ import h5py
 import pytest
 
 from eqscan import cli
+from _small import small_sets
 
-SMALL = ["scan.grid.alpha_min_deg=30.0", "scan.grid.alpha_max_deg=40.0",
-         "scan.grid.beta_min_deg=-20.0", "scan.grid.beta_max_deg=16.0",
-         "scan.grid.step_deg=0.25", "scan.grid.chunk_rows=8"]
-SETS = [a for s in SMALL for a in ("--set", s)]
+SETS = small_sets()
 
 
 @pytest.mark.parametrize("toml, expected", [

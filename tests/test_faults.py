@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from eqscan import cli
+from _small import small_sets
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -144,10 +145,7 @@ def test_killed_and_terminated_runs_resume_to_the_same_file(tmp_path):
 
 # ----------------------------------------------------------------------------- in-process
 
-SMALL = ["scan.grid.alpha_min_deg=30.0", "scan.grid.alpha_max_deg=40.0",
-         "scan.grid.beta_min_deg=-20.0", "scan.grid.beta_max_deg=16.0",
-         "scan.grid.step_deg=0.25", "scan.grid.chunk_rows=8", 'stages=["scan"]']
-SETS = [a for s in SMALL for a in ("--set", s)]
+SETS = small_sets(['stages=["scan"]'])
 
 
 @pytest.fixture

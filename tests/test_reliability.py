@@ -22,15 +22,10 @@ from eqscan.io.hdf5 import atomic_h5
 from eqscan.io.lock import LockError, OutputLock, lock_path
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.model.tables import TableError, load_tables, resolve_data_dir
+from _small import small_sets
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["scan.grid.alpha_min_deg=30.0", "scan.grid.alpha_max_deg=40.0",
-         "scan.grid.beta_min_deg=-20.0", "scan.grid.beta_max_deg=16.0",
-         "scan.grid.step_deg=0.25", "scan.grid.chunk_rows=8"]
-
-
-def _sets(extra=()):
-    return [a for s in [*SMALL, *extra] for a in ("--set", s)]
+_sets = small_sets
 
 
 @pytest.fixture

@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import contextlib
 import os
-import stat
 from collections.abc import Iterator
 from pathlib import Path
 
 import h5py
+
+from eqscan.model.tables import regular_file_problem
 
 #: What a command needs from the file -> (HDF5 path that must exist, how to make one).
 NEEDS = {
@@ -29,15 +30,9 @@ def check_result_file(path: str | os.PathLike, need: str | None = None) -> Path:
     eqscan (``eqscan_version`` on its root) holding what ``need`` (a key of
     :data:`NEEDS`) asks for. Returns the path."""
     path = Path(path)
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        raise ResultFileError(f"{path}: result file not found") from None
-    except OSError as exc:
-        raise ResultFileError(f"{path}: cannot read the result file ({exc.strerror})") from None
-    if not stat.S_ISREG(mode):
-        kind = "a directory" if stat.S_ISDIR(mode) else "not a regular file"
-        raise ResultFileError(f"{path}: is {kind}, not an eqscan result file")
+    problem = regular_file_problem(path, "result file")
+    if problem:
+        raise ResultFileError(f"{path}: {problem}")
     with reading(path):
         if not h5py.is_hdf5(path):
             raise ResultFileError(f"{path}: not an HDF5 file")

@@ -126,6 +126,20 @@ def resolve_data_dir(data_dir: str | os.PathLike | None = None) -> Path:
                      f"pass it explicitly, set {ENV_VAR}, or set aero.data_dir in the config")
 
 
+def regular_file_problem(path: Path, what: str) -> str | None:
+    """Why ``path`` is not a readable regular file (missing, unreadable, a directory, a FIFO
+    or device), as "<what> ..." text; None when it is one. Looks only at ``stat``."""
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        return f"{what} not found"
+    except OSError as exc:
+        return f"cannot read the {what} ({exc.strerror})"
+    if not stat.S_ISREG(mode):
+        return f"{what} is " + ("a directory" if stat.S_ISDIR(mode) else "not a regular file")
+    return None
+
+
 def read_text_limited(path: Path, what: str = "table file",
                       max_bytes: int = MAX_FILE_BYTES) -> str:
     """The UTF-8 text of the regular file ``path``, at most ``max_bytes`` long.
@@ -135,15 +149,9 @@ def read_text_limited(path: Path, what: str = "table file",
     FIFO or device, and never more than ``max_bytes + 1`` bytes.
     """
     path = Path(path)
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        raise TableError(f"{path}: {what} not found") from None
-    except OSError as exc:
-        raise TableError(f"{path}: cannot read the {what} ({exc.strerror})") from None
-    if not stat.S_ISREG(mode):
-        kind = "a directory" if stat.S_ISDIR(mode) else "not a regular file"
-        raise TableError(f"{path}: {what} is {kind}")
+    problem = regular_file_problem(path, what)
+    if problem:
+        raise TableError(f"{path}: {problem}")
     try:
         with open(path, "rb") as fh:
             data = fh.read(max_bytes + 1)
