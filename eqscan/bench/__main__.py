@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 TARGETS = {"scan_points_per_s": 1e7, "multistart_speedup_per_start": 1000.0,
-           "multistart_63k_s": 30.0, "branch_s": 5.0}
+           "multistart_63k_s": 30.0, "branch_s": 5.0, "scan_points_per_s_round2": 4e7,
+           "speedup_vs_optimistix": 3.0}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -34,8 +35,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", type=float, default=None,
                    help="seconds per case; a size predicted to exceed it is skipped "
                         "(default 200, quick 20)")
-    p.add_argument("--sections", default="scan,multistart,continuation",
-                   help="comma-separated subset of scan, multistart, continuation, "
+    p.add_argument("--sections", default="scan,multistart,baselines,continuation",
+                   help="comma-separated subset of scan, multistart, baselines (SciPy "
+                        "least_squares and vmapped optimistix on the same starts; needs "
+                        "eqscan[bench]), continuation, "
                         "bifurcation (opt-in: generic diagram and fold curve), "
                         "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy)")
     return p
@@ -75,6 +78,10 @@ def run(args) -> dict:
         res["multistart"] = solve_bench.bench_multistart(aero, aircraft, tables, quick=args.quick,
                                                          budget_s=budget, log=_log)
         memory["max_rss_mb_after_multistart"] = machine.max_rss_mb()
+    if "baselines" in sections:
+        res["baselines"] = solve_bench.bench_baselines(aero, aircraft, tables, quick=args.quick,
+                                                       log=_log)
+        memory["max_rss_mb_after_baselines"] = machine.max_rss_mb()
     if "continuation" in sections:
         res["continuation"] = solve_bench.bench_continuation(aero, aircraft, tables,
                                                              quick=args.quick, log=_log)
@@ -86,7 +93,7 @@ def run(args) -> dict:
         from eqscan.bench import f16_bifurcation_bench
         res["f16_bifurcation"] = f16_bifurcation_bench.run(aero, quick=args.quick, log=_log)
     memory["max_rss_mb"] = machine.max_rss_mb()
-    memory["device_peak_bytes"] = machine.device_peak_bytes()
+    memory.update(machine.device_memory())
     res["memory"] = memory
     res["limits"] = _limits(res)
     res["targets"] = _targets(res)
@@ -133,9 +140,10 @@ def _targets(res: dict) -> list[dict]:
 
     if "scan" in res:
         row = _default_row(res["scan"])
-        add(f"scan >= 1e7 grid points/s, both roots, float64 ({row['n_points']} points)",
-            row["per_s_best"], TARGETS["scan_points_per_s"],
-            row["per_s_best"] >= TARGETS["scan_points_per_s"], "points/s")
+        for key in ("scan_points_per_s", "scan_points_per_s_round2"):
+            add(f"scan >= {TARGETS[key]:.0e} grid points/s, both roots, float64 "
+                f"({row['n_points']} points)", row["per_s_best"], TARGETS[key],
+                row["per_s_best"] >= TARGETS[key], "points/s")
     if "multistart" in res:
         m = res["multistart"]
         add("multistart >= 1000x faster per start than the SciPy least_squares loop",
@@ -144,6 +152,15 @@ def _targets(res: dict) -> list[dict]:
         g = m.get("default_grid")
         add("multistart: 6.3e4 starts <= 30 s", g["solve_s"] if g else None,
             TARGETS["multistart_63k_s"], g is not None and g["solve_s"] <= TARGETS["multistart_63k_s"], "s")
+    if "baselines" in res:
+        sp = res["baselines"]["speedups"]
+        for k, target in (("scipy_fd", "multistart_speedup_per_start"),
+                          ("scipy_jac", "multistart_speedup_per_start"),
+                          ("optimistix_lm", "speedup_vs_optimistix"),
+                          ("optimistix_newton", "speedup_vs_optimistix")):
+            v = sp[k]["per_start"] if k in sp else None
+            add(f"multistart per start >= {TARGETS[target]:g}x {k} (same starts)", v,
+                TARGETS[target], v is not None and v >= TARGETS[target], "x")
     if "continuation" in res:
         c = res["continuation"]
         add("full C_W branch <= 5 s after compilation", c["min_s"], TARGETS["branch_s"],
@@ -201,6 +218,7 @@ def table(res: dict) -> str:
             lines.append(f"| multistart default grid | {g['n_starts']:,} starts | {g['solve_s']:.1f} s "
                          f"({_fmt(g['solves_per_s'])}/s) | SciPy {sp['per_start_s'] * g['n_starts']:.0f} s (extrap.) "
                          f"| {_fmt(sp['per_start_s'] / g['per_start_s'])}× |")
+    lines += _baseline_lines(res.get("baselines"))
     if "continuation" in res:
         c = res["continuation"]
         sp = c["scipy_root"]
@@ -219,6 +237,22 @@ def table(res: dict) -> str:
                      f" | SciPy root {sp['s']:.3f} s ({_fmt(sp['points_per_s'])} pts/s) | "
                      f"{_fmt(r['speedup_vs_scipy'])}× |")
     return "\n".join(lines)
+
+
+def _baseline_lines(b: dict | None) -> list[str]:
+    """One row per method of the baselines section: rates, equilibria found, eqscan's ratio."""
+    if not b:
+        return []
+    out = []
+    for k, r in b["methods"].items():
+        sp = b["speedups"].get(k)
+        ratio = (f"{_fmt(sp['per_start'])}× per start, {_fmt(sp['per_equilibrium_found'])}× "
+                 f"per equilibrium found" if sp else "—")
+        out.append(f"| multistart {k} | {r['n_starts']:,} starts | {_fmt(r['solves_per_s'])}/s, "
+                   f"{r['of_eqscan_found']}/{b['eqscan_unique_equilibria']} of eqscan's equilibria "
+                   f"({r['unique_equilibria']} clusters), {_fmt(r['s_per_equilibrium_found'])} s each "
+                   f"| (baseline row) | {ratio} |")
+    return out
 
 
 def plot(res: dict, path: str) -> None:

@@ -96,11 +96,18 @@ def max_rss_mb() -> float:
     return r / 1024.0 if sys.platform != "darwin" else r / 2**20
 
 
-def device_peak_bytes() -> int | None:
-    """Peak bytes in use on the default device, where the backend reports it (GPU)."""
+def device_memory() -> dict:
+    """Peak memory of the default device: ``memory_stats()["peak_bytes_in_use"]`` where the
+    backend reports it (GPU, TPU), else (CPU) this process's high-water RSS; the source
+    is named, so a CPU number is never read as device memory."""
     import jax
-    stats = jax.devices()[0].memory_stats()
-    return None if not stats else stats.get("peak_bytes_in_use")
+    dev = jax.devices()[0]
+    stats = dev.memory_stats() or {}
+    if "peak_bytes_in_use" in stats:
+        return {"device_kind": dev.device_kind, "device_peak_bytes": int(stats["peak_bytes_in_use"]),
+                "device_bytes_limit": stats.get("bytes_limit"), "device_memory_source": "memory_stats"}
+    return {"device_kind": dev.device_kind, "device_peak_bytes": int(max_rss_mb() * 2**20),
+            "device_bytes_limit": None, "device_memory_source": "process_max_rss"}
 
 
 def calibrate(n: int = 1024, reps: int = 5, mem_mb: int = 256) -> dict:
@@ -117,7 +124,39 @@ def calibrate(n: int = 1024, reps: int = 5, mem_mb: int = 256) -> dict:
     jax.block_until_ready(triad(x, y))
     tb = min(_timed(lambda: jax.block_until_ready(triad(x, y))) for _ in range(reps))
     return {"matmul_n": n, "matmul_f64_flops": 2 * n**3 / t,
-            "triad_bytes_per_s": 3 * 8 * m / tb, "triad_mb": mem_mb}
+            "triad_bytes_per_s": 3 * 8 * m / tb, "triad_mb": mem_mb,
+            **elementwise_rates(reps=reps)}
+
+
+ELEMENTWISE_CHAIN = 32      # dependent operations per element in each elementwise kernel
+
+
+def elementwise_rates(n: int = 1 << 16, reps: int = 5) -> dict:
+    """What one XLA loop fusion achieves per second on (n,) f64 in cache: FMA pairs
+    (Horner steps, 2 flop each), divisions and square roots (``ELEMENTWISE_CHAIN`` per
+    element, independent across elements, so vector throughput, not latency, is timed).
+    These are the roofs of the scan's grid stage, which is elementwise, not matmul."""
+    import jax
+    import jax.numpy as jnp
+    x = jnp.linspace(0.5, 1.5, n)
+    k = ELEMENTWISE_CHAIN
+
+    def chain(step):
+        def f(x):
+            y = x
+            for i in range(k):
+                y = step(y, x, 1.0 + i / k)
+            return y
+        return jax.jit(f)
+    kernels = {"elementwise_fma_flops": (chain(lambda y, x, c: y * x + c), 2 * k),
+               "divide_per_s": (chain(lambda y, x, c: c / (y + x)), k),
+               "sqrt_per_s": (chain(lambda y, x, c: jnp.sqrt(y + c)), k)}
+    out = {"elementwise_n": n}
+    for name, (fn, per_elem) in kernels.items():
+        jax.block_until_ready(fn(x))
+        t = min(_timed(lambda: jax.block_until_ready(fn(x))) for _ in range(3 * reps))
+        out[name] = per_elem * n / t
+    return out
 
 
 def _timed(fn) -> float:

@@ -2,7 +2,7 @@
 XLA cost per point, and float32 against float64.
 
 The eqscan case is the scan's grid phase as :class:`eqscan.scan.driver.ScanJob` runs it:
-α-blocks of ``GridSettings.chunk_rows`` rows through :func:`eqscan.scan.grid.evaluate_block`
+α-blocks of ``GridSettings.chunk_rows`` rows through :func:`eqscan.scan.grid.evaluate_blocks`
 (σ_q, σ_r, p̂, q̂, r̂ of both roots, Δ, flags and crossing cells, copied to host arrays).
 Grids cover the default box α −20…90°, β −30…30° with Na/Nb = 110/60.
 """
@@ -10,6 +10,7 @@ Grids cover the default box α −20…90°, β −30…30° with Na/Nb = 110/60
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import jax
@@ -20,7 +21,7 @@ from eqscan.bench.numpy_model import NumpyGridModel, ScipyPointModel
 from eqscan.bench.timing import first_then_repeat, rate, repeat
 from eqscan.model.eom import Controls
 from eqscan.scan.grid import (GridSettings, block_axes, block_fields, block_masked, block_raw,
-                              evaluate_block, iter_blocks, make_block_fn)
+                              evaluate_blocks, make_block_fn)
 
 BOX = (-20.0, 90.0, -30.0, 30.0)
 GROUPS = ("A", "mu", "Ix", "Iy", "Iz", "Ixz", "h", "k2", "k5", "x_cg")
@@ -39,9 +40,9 @@ def plain_groups(P) -> dict:
 
 
 def eqscan_grid(block_fn, P, alpha_deg, beta_rad, U, chunk_rows: int) -> list[dict]:
-    """All blocks of one grid, each to host arrays (the scan's grid phase)."""
-    return [evaluate_block(block_fn, P, alpha_deg, beta_rad, U, start, stop, chunk_rows)
-            for start, stop in iter_blocks(alpha_deg.size, chunk_rows)]
+    """All blocks of one grid, each to host arrays (the scan's grid phase, one block in
+    flight while the previous one is fetched, as :class:`eqscan.scan.driver.ScanJob`)."""
+    return list(evaluate_blocks(block_fn, P, alpha_deg, beta_rad, U, chunk_rows))
 
 
 def numpy_grid(model: NumpyGridModel, alpha_deg, beta_deg, max_points: float = 1e6) -> list:
@@ -121,6 +122,22 @@ def _stage_fns(aero):
             jax.jit(jax.vmap(block_raw, in_axes=(None, 0))), jax.jit(jax.vmap(block_masked)))
 
 
+_COUNTED_OPS = ("multiply", "add", "subtract", "divide", "sqrt", "select", "compare")
+_HLO_OP = re.compile(r"^\s*(?:ROOT )?%\S+ = \w+\[([\d,]*)\]\S* ([\w-]+)\(", re.M)
+
+
+def op_counts(hlo_text: str, n_points: int) -> dict:
+    """Elementwise operations per grid point as compiled: every instruction of the
+    optimised HLO (fused computations included, each called once) weighted by its
+    element count. Recomputation inside fusions shows up here; divisions and square
+    roots are the expensive ones (their throughput: ``machine.elementwise_rates``)."""
+    counts = dict.fromkeys(_COUNTED_OPS, 0)
+    for shape, op in _HLO_OP.findall(hlo_text):
+        if op in counts:
+            counts[op] += math.prod(int(d) for d in shape.split(",") if d)
+    return {k: v / n_points for k, v in counts.items()}
+
+
 def cost_per_point(aero, P, n_rows: int, n_beta: int, fresh: bool = True) -> dict:
     """XLA cost analysis (FLOPs, bytes accessed, transcendentals) per grid point of one
     block of ``n_rows`` × ``n_beta``, stage by stage, and the compile time of each stage
@@ -131,6 +148,7 @@ def cost_per_point(aero, P, n_rows: int, n_beta: int, fresh: bool = True) -> dic
     stages = _stage_fns(aero) if fresh else make_block_fn(aero).stages
     args, out = (a, b, U, P), {}
     total = {"flops": 0.0, "bytes accessed": 0.0, "transcendentals": 0.0}
+    total_ops: dict[str, float] = {}
     for name, fn in zip(("axes", "raw", "masked"), stages):
         t0 = time.perf_counter()
         lowered = fn.lower(*args)
@@ -140,16 +158,19 @@ def cost_per_point(aero, P, n_rows: int, n_beta: int, fresh: bool = True) -> dic
         ca = compiled.cost_analysis()
         ca = ca[0] if isinstance(ca, (list, tuple)) else ca
         per = {k: float(ca.get(k, 0.0)) / (n_rows * n_beta) for k in total}
+        ops = op_counts(compiled.as_text(), n_rows * n_beta)
         for k in total:
             total[k] += per[k]
+        for k in ops:
+            total_ops[k] = total_ops.get(k, 0.0) + ops[k]
         out[name] = {"flops_per_point": per["flops"], "bytes_per_point": per["bytes accessed"],
                      "transcendentals_per_point": per["transcendentals"],
-                     "trace_lower_s": t1 - t0, "compile_s": t2 - t1}
+                     "ops_per_point": ops, "trace_lower_s": t1 - t0, "compile_s": t2 - t1}
         res = compiled(*args)
         args = (P, res) if name == "axes" else (res,)
     out["total"] = {"flops_per_point": total["flops"], "bytes_per_point": total["bytes accessed"],
                     "transcendentals_per_point": total["transcendentals"],
-                    "compile_s": sum(out[s]["compile_s"] for s in ("axes", "raw", "masked"))}
+                    "ops_per_point": total_ops, "compile_s": sum(out[s]["compile_s"] for s in ("axes", "raw", "masked"))}
     out["block_shape"] = [n_rows, n_beta]
     return out
 

@@ -239,3 +239,58 @@ def _continuation_manufactured() -> dict:
             "scipy_root": {"per_point_s": per, "points_per_s": 1.0 / per,
                            "branch_s_extrapolated": per * n, "extrapolated": True},
             "speedup_vs_scipy": per * n / t["min_s"]}
+
+
+# ------------------------------------------------------------------ baselines (issue 13)
+def bench_baselines(aero, aircraft, tables, *, quick: bool, log=print) -> dict:
+    """eqscan's multistart against SciPy least_squares (≥ 100 starts, finite differences
+    and exact Jacobian) and vmapped optimistix LM / Newton, all from the same starts
+    (:mod:`eqscan.bench.baselines`): per start and per equilibrium found."""
+    from eqscan.bench import baselines as bl
+    if quick:
+        settings, system, _ = _manufactured_problem()
+        starts = np.random.default_rng(1).uniform(-3, 3, (256, 3))
+        n_scipy, problem = 20, "manufactured (3 unknowns)"
+    else:
+        settings, system, _ = _aircraft_problem(aero, aircraft, tables)
+        starts = sobol_starts(settings.start_ranges(), 8192, 1)
+        n_scipy, problem = 100, "F-16 complete model, 8 unknowns, zero controls, T = 0.2 T_max"
+    x0s, tol = system.to_unknowns(starts), settings.solve.tol
+    log(f"baselines: eqscan on {len(starts)} starts ...")
+    compile_s = ms.warm_up(system, settings.solve, starts[0])
+    runs = {"eqscan": _eqscan_run(system, starts, settings, compile_s),
+            "eqscan_sample": _eqscan_run(system, starts[:n_scipy], settings, compile_s)}
+    for method in ("lm", "newton") if bl.have_optimistix() else ():
+        log(f"baselines: optimistix {method} under vmap ...")
+        runs[f"optimistix_{method}"] = bl.optimistix_batched(system, x0s, method, tol,
+                                                             settings.solve.max_iter)
+    log(f"baselines: SciPy least_squares on {n_scipy} starts (2-point, exact Jacobian) ...")
+    for name, jac in (("scipy_fd", False), ("scipy_jac", True)):
+        runs[name] = bl.scipy_loop(system, x0s[:n_scipy], tol, jac)
+    ref = bl.clusters_of(system, runs["eqscan"]["per_start"], settings)
+    rows = {k: bl.summarise(k, r, system, settings, ref, 1e-3) for k, r in runs.items()}
+    return {"problem": problem, "n_starts": len(starts), "n_scipy": n_scipy,
+            "optimistix": bl.have_optimistix() or "not installed (pip install 'eqscan[bench]')",
+            "eqscan_unique_equilibria": int(len(ref)), "match_tol_scaled": 1e-3,
+            "methods": rows, "speedups": _speedups(rows)}
+
+
+def _eqscan_run(system, starts, settings, compile_s) -> dict:
+    out = ms.solve_starts(system, starts, settings)
+    return {"per_start": {k: out[k] for k in ("x", "status", "residual")},
+            "total_s": out["solve_s"], "n_starts": len(starts), "compile_s": compile_s}
+
+
+def _speedups(rows: dict) -> dict:
+    """eqscan against each baseline: per start, and per equilibrium found (SciPy on its
+    sample against eqscan on the same sample)."""
+    out = {}
+    for k, r in rows.items():
+        if not k.startswith(("scipy", "optimistix")):
+            continue
+        e = rows["eqscan_sample" if k.startswith("scipy") else "eqscan"]
+        pe, pb = e["s_per_equilibrium_found"], r["s_per_equilibrium_found"]
+        out[k] = {"per_start": r["per_start_s"] / rows["eqscan"]["per_start_s"],
+                  "per_equilibrium_found": pb / pe if pe and pb else None,
+                  "per_equilibrium_compared_on": e["n_starts"]}
+    return out

@@ -16,7 +16,8 @@ import numpy as np
 from eqscan._settings import check_settings, setting
 from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft
-from eqscan.scan.grid import GridSettings, evaluate_block, iter_blocks, make_block_fn
+from eqscan.scan.grid import (GridSettings, dispatch_block, fetch_block, iter_blocks,
+                              make_block_fn)
 from eqscan.scan.refine import RefineSettings, make_refiner, refine_candidates
 
 
@@ -56,17 +57,25 @@ class ScanJob:
         self.blocks = list(iter_blocks(self.alpha_deg.size, settings.grid.chunk_rows))
         self._block_fn = make_block_fn(aero)
         self._P0 = aircraft.nondim(0.0)
+        self._ahead: dict[int, tuple] = {}      # block i + 1, dispatched while i is fetched
 
     @property
     def n_blocks(self) -> int:
         return len(self.blocks)
 
+    def _dispatch(self, i: int):
+        return dispatch_block(self._block_fn, self._P0, self.alpha_deg, jnp.deg2rad(self.beta_deg),
+                              jnp.asarray(self.controls), *self.blocks[i],
+                              self.settings.grid.chunk_rows)
+
     def compute_block(self, i: int) -> dict[str, np.ndarray]:
-        """Fields of block i (rows start…stop, one overlap row) and its candidate starts."""
+        """Fields of block i (rows start…stop, one overlap row) and its candidate starts.
+        Block i + 1 is dispatched before block i is fetched (it runs meanwhile), and used
+        if it is the next one asked for."""
         start, stop = self.blocks[i]
-        out = evaluate_block(self._block_fn, self._P0, self.alpha_deg, jnp.deg2rad(self.beta_deg),
-                             jnp.asarray(self.controls), start, stop,
-                             self.settings.grid.chunk_rows)
+        pending = self._ahead.pop(i, None) or self._dispatch(i)
+        self._ahead = {i + 1: self._dispatch(i + 1)} if i + 1 < self.n_blocks else {}
+        out = fetch_block(pending)
         k, root, ii, jj = np.nonzero(out["cells"])
         a, b = np.deg2rad(self.alpha_deg), np.deg2rad(self.beta_deg)
         rows = start + ii

@@ -173,13 +173,33 @@ def iter_blocks(n_alpha: int, chunk_rows: int) -> Iterator[tuple[int, int]]:
         yield start, min(start + chunk_rows, n_alpha - 1)
 
 
-def evaluate_block(block_fn, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U, start: int,
-                   stop: int, chunk_rows: int) -> dict[str, np.ndarray]:
-    """Evaluate rows start…stop (inclusive, one overlap row) padded to chunk_rows + 1."""
+def dispatch_block(block_fn, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U, start: int,
+                   stop: int, chunk_rows: int):
+    """Start rows start…stop (inclusive, one overlap row, padded to chunk_rows + 1) on the
+    device and return at once (JAX dispatches asynchronously): ``(outputs, stop − start)``
+    for :func:`fetch_block`. Dispatching the next block before fetching this one lets the
+    two run at the same time (XLA:CPU runs a loop fusion on one core)."""
     rows = alpha_deg[start:stop + 1]
     padded = np.concatenate([rows, np.full(chunk_rows + 1 - rows.size, rows[-1])])
-    out = block_fn(jnp.deg2rad(jnp.asarray(padded)), beta_rad, U, P)
-    n = stop - start
+    return block_fn(jnp.deg2rad(jnp.asarray(padded)), beta_rad, U, P), stop - start
+
+
+def fetch_block(pending) -> dict[str, np.ndarray]:
+    """Host arrays of a :func:`dispatch_block` result (waits for it), padding dropped."""
+    out, n = pending
     res = {k: np.asarray(v)[..., :n + 1, :] for k, v in out.items() if k != "cells"}
     res["cells"] = np.asarray(out["cells"])[..., :n, :]
     return res
+
+
+def evaluate_blocks(block_fn, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U,
+                    chunk_rows: int) -> Iterator[dict[str, np.ndarray]]:
+    """Every block of :func:`iter_blocks` in order, each dispatched while the one before
+    is fetched (one block in flight: at most two blocks' outputs in memory)."""
+    blocks = list(iter_blocks(alpha_deg.size, chunk_rows))
+    pending = dispatch_block(block_fn, P, alpha_deg, beta_rad, U, *blocks[0], chunk_rows)
+    for nxt in blocks[1:]:
+        ahead = dispatch_block(block_fn, P, alpha_deg, beta_rad, U, *nxt, chunk_rows)
+        yield fetch_block(pending)
+        pending = ahead
+    yield fetch_block(pending)
