@@ -43,8 +43,13 @@ def test_metadata_names_machine_versions_and_device(quick_results):
     for k in ("jax", "jaxlib", "numpy", "scipy", "eqscan", "python"):
         assert meta["versions"][k]
     assert meta["device"]["devices"] and meta["device"]["x64"] is True
-    assert _positive(meta["calibration"]["matmul_f64_flops"])
-    assert _positive(meta["calibration"]["triad_bytes_per_s"])
+    for k in ("matmul_f64_flops", "triad_bytes_per_s", "elementwise_fma_flops", "divide_per_s",
+              "sqrt_per_s"):
+        assert _positive(meta["calibration"][k]), k
+    mem = quick_results["memory"]
+    assert mem["device_kind"] == meta["device"]["device_kind"]
+    assert _positive(mem["device_peak_bytes"])
+    assert mem["device_memory_source"] in ("memory_stats", "process_max_rss")
 
 
 def test_scan_section_has_rates_repeats_compile_and_cost(quick_results):
@@ -89,5 +94,29 @@ def test_solve_sections_and_targets(quick_results):
     mem = quick_results["memory"]
     assert _positive(mem["max_rss_mb"])
     names = [t["name"] for t in quick_results["targets"]]
-    assert len(names) == 4 and all(t["quick_mode"] for t in quick_results["targets"])
-    assert "at_n_points" in quick_results["limits"]
+    assert len(names) == 9 and all(t["quick_mode"] for t in quick_results["targets"])
+    lim = quick_results["limits"]
+    assert _positive(lim["roofline_points_per_s_one_core"])
+    assert lim["binding_term"] in lim["elementwise_roofline_s_per_point"]
+
+
+def test_scan_op_counts_see_the_divisions_and_the_square_root(quick_results):
+    """Eqs. (13)-(17) divide by D and E and the roots by L1 and q (4 per point), Δ has
+    one square root: the compiled grid stage does at least that many, on every point."""
+    ops = quick_results["scan"]["cost_analysis"]["raw"]["ops_per_point"]
+    assert ops["divide"] >= 4 and ops["sqrt"] >= 1 and ops["multiply"] > ops["divide"]
+
+
+def test_baselines_find_the_manufactured_roots_from_the_same_starts(quick_results):
+    """Every method solves the same starts of the four-root manufactured problem: all
+    find the four roots eqscan finds, and their rates and eqscan's ratios are reported."""
+    b = quick_results["baselines"]
+    assert b["eqscan_unique_equilibria"] == 4
+    assert set(b["methods"]) == {"eqscan", "eqscan_sample", "scipy_fd", "scipy_jac",
+                                 "optimistix_lm", "optimistix_newton"}
+    for name, r in b["methods"].items():
+        assert r["of_eqscan_found"] == 4 and r["unique_equilibria"] == 4, name
+        assert _positive(r["solves_per_s"]) and _positive(r["s_per_equilibrium_found"]), name
+    assert b["methods"]["scipy_fd"]["n_starts"] == b["n_scipy"] >= 20
+    for name, sp in b["speedups"].items():
+        assert _positive(sp["per_start"]) and _positive(sp["per_equilibrium_found"]), name

@@ -21,7 +21,8 @@ import numpy as np
 
 TARGETS = {"scan_points_per_s": 1e7, "multistart_speedup_per_start": 1000.0,
            "multistart_63k_s": 30.0, "branch_s": 5.0, "scan_points_per_s_round2": 4e7,
-           "speedup_vs_optimistix": 3.0}
+           "speedup_vs_optimistix": 3.0, "gpu_scan_points_per_s": 1e9,
+           "gpu_multistart_solves_per_s": 1e6}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -41,6 +42,11 @@ def _parser() -> argparse.ArgumentParser:
                         "eqscan[bench]), continuation, "
                         "bifurcation (opt-in: generic diagram and fold curve), "
                         "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy)")
+    p.add_argument("--scan-chunk-rows", type=int, default=None,
+                   help="α-rows per scan block (default: the scan's, 128; a GPU wants ~1000)")
+    p.add_argument("--pool-size", type=int, default=None,
+                   help="solver lanes of the multistart (default: the solver's, 256; a GPU "
+                        "wants ~1e5)")
     return p
 
 
@@ -72,15 +78,17 @@ def run(args) -> dict:
     P = aircraft.nondim(0.0)
     memory = {"max_rss_mb_start": machine.max_rss_mb()}
     if "scan" in sections:
-        res["scan"] = scan_bench.run(aero, tables, P, quick=args.quick, budget_s=budget, log=_log)
+        res["scan"] = scan_bench.run(aero, tables, P, quick=args.quick, budget_s=budget, log=_log,
+                                     chunk_rows=args.scan_chunk_rows)
         memory["max_rss_mb_after_scan"] = machine.max_rss_mb()
     if "multistart" in sections:
         res["multistart"] = solve_bench.bench_multistart(aero, aircraft, tables, quick=args.quick,
-                                                         budget_s=budget, log=_log)
+                                                         budget_s=budget, log=_log,
+                                                         pool_size=args.pool_size)
         memory["max_rss_mb_after_multistart"] = machine.max_rss_mb()
     if "baselines" in sections:
         res["baselines"] = solve_bench.bench_baselines(aero, aircraft, tables, quick=args.quick,
-                                                       log=_log)
+                                                       log=_log, pool_size=args.pool_size)
         memory["max_rss_mb_after_baselines"] = machine.max_rss_mb()
     if "continuation" in sections:
         res["continuation"] = solve_bench.bench_continuation(aero, aircraft, tables,
@@ -110,7 +118,10 @@ def _default_row(scan: dict) -> dict:
 
 
 def _limits(res: dict) -> dict:
-    """Achieved FLOP/s and bytes/s of the scan against the machine (roofline terms)."""
+    """Achieved FLOP/s and bytes/s of the scan against the machine (roofline terms), and
+    the elementwise roofline: seconds per point for the flops, the divisions, the square
+    roots and the bytes at the rates one XLA loop fusion reaches here (calibration), the
+    largest of which bounds the rate of one program on one core."""
     if "scan" not in res:
         return {}
     scan, cal = res["scan"], res["meta"]["calibration"]
@@ -121,13 +132,22 @@ def _limits(res: dict) -> dict:
     # the nominal peak is the CPU's; on an accelerator only the calibrated matmul applies
     cpu = res["meta"]["device"]["backend"] == "cpu"
     peak = res["meta"]["machine"]["nominal_peak_f64_flops"] if cpu else None
+    ops = tot.get("ops_per_point", {})
+    terms = {"flops": tot["flops_per_point"] / cal["elementwise_fma_flops"],
+             "divide": ops.get("divide", 0.0) / cal["divide_per_s"],
+             "sqrt": ops.get("sqrt", 0.0) / cal["sqrt_per_s"],
+             "bytes_at_triad_bandwidth": tot["bytes_per_point"] / cal["triad_bytes_per_s"]}
+    bound = max(terms, key=terms.get)
     return {"at_n_points": row["n_points"], "flops_per_point": tot["flops_per_point"],
             "bytes_per_point": tot["bytes_per_point"],
             "arithmetic_intensity_flop_per_byte": tot["flops_per_point"] / tot["bytes_per_point"],
             "achieved_flops": flops, "achieved_bytes_per_s": bw,
             "fraction_of_matmul_flops": flops / cal["matmul_f64_flops"],
             "fraction_of_nominal_peak": flops / peak if peak else None,
-            "fraction_of_triad_bandwidth": bw / cal["triad_bytes_per_s"]}
+            "fraction_of_triad_bandwidth": bw / cal["triad_bytes_per_s"],
+            "elementwise_roofline_s_per_point": terms, "binding_term": bound,
+            "roofline_points_per_s_one_core": 1.0 / terms[bound],
+            "fraction_of_roofline_one_core": row["per_s_best"] * terms[bound]}
 
 
 def _targets(res: dict) -> list[dict]:
@@ -152,6 +172,8 @@ def _targets(res: dict) -> list[dict]:
         g = m.get("default_grid")
         add("multistart: 6.3e4 starts <= 30 s", g["solve_s"] if g else None,
             TARGETS["multistart_63k_s"], g is not None and g["solve_s"] <= TARGETS["multistart_63k_s"], "s")
+    if res["meta"]["device"]["backend"] != "cpu":
+        _gpu_targets(res, add)
     if "baselines" in res:
         sp = res["baselines"]["speedups"]
         for k, target in (("scipy_fd", "multistart_speedup_per_start"),
@@ -166,6 +188,20 @@ def _targets(res: dict) -> list[dict]:
         add("full C_W branch <= 5 s after compilation", c["min_s"], TARGETS["branch_s"],
             c["min_s"] <= TARGETS["branch_s"], "s")
     return out
+
+
+def _gpu_targets(res: dict, add) -> None:
+    """On an accelerator: scan ≥ 1e9 points/s, multistart ≥ 1e6 solves/s (issue 13)."""
+    if "scan" in res:
+        best = max(r["per_s_best"] for r in res["scan"]["sizes"])
+        add("GPU: scan >= 1e9 grid points/s (best size)", best, TARGETS["gpu_scan_points_per_s"],
+            best >= TARGETS["gpu_scan_points_per_s"], "points/s")
+    if "multistart" in res:
+        ran = [r["solves_per_s"] for r in res["multistart"]["sizes"] if not r.get("skipped")]
+        best = max(ran) if ran else None
+        add("GPU: multistart >= 1e6 solves/s (best size)", best,
+            TARGETS["gpu_multistart_solves_per_s"],
+            best is not None and best >= TARGETS["gpu_multistart_solves_per_s"], "solves/s")
 
 
 def _fmt(x, unit=""):

@@ -31,7 +31,7 @@ from scipy.optimize import least_squares
 from eqscan.multistart import run as ms
 from eqscan.solve.status import Status
 
-_OPTX_BATCH = 1024      # starts per vmapped optimistix call (fixed shape: one compile)
+OPTX_BATCH = 1024       # starts per vmapped optimistix call on CPU (fixed shape: one compile)
 
 
 def _per_start(system: ms.System, x, residual_max, tol) -> dict:
@@ -100,7 +100,7 @@ def optimistix_solver(system: ms.System, method: str, tol: float, max_steps: int
 
 
 def optimistix_batched(system: ms.System, x0s, method: str, tol: float, max_steps: int = 100,
-                       batch: int = _OPTX_BATCH) -> dict:
+                       batch: int = OPTX_BATCH) -> dict:
     """optimistix over all starts in vmapped batches of ``batch`` (last one padded);
     the compile (first call) is timed apart."""
     solve = optimistix_solver(system, method, tol, max_steps)

@@ -234,10 +234,11 @@ def _strip(t: dict) -> dict:
     return {k: v for k, v in t.items() if k != "times_s"} | {"times_s": t["times_s"][:20]}
 
 
-def run(aero, tables, P, *, quick: bool, budget_s: float, log=print) -> dict:
-    """Section (a) of the harness."""
+def run(aero, tables, P, *, quick: bool, budget_s: float, log=print,
+        chunk_rows: int | None = None) -> dict:
+    """Section (a) of the harness (``chunk_rows``: α-rows per block, default the scan's)."""
     default = GridSettings()
-    chunk = default.chunk_rows
+    chunk = chunk_rows or default.chunk_rows
     na, nb = (a.size for a in default.axes_deg())
     grids = [grid_axes_deg(n) for n in ([1e3, 1e4] if quick else [1e3, 1e4, 1e5, 1e6, 1e7])]
     if not quick:                                   # the default grid, 1101 x 601

@@ -65,8 +65,12 @@ def _scipy_ls(fun, x0s, x_scale, tol) -> dict:
             "median_start_s": float(np.median(times)), "extrapolated": True}
 
 
-def _aircraft_problem(aero, aircraft, tables):
-    settings = ms.MultistartSettings()
+def _aircraft_problem(aero, aircraft, tables, pool_size: int | None = None):
+    if pool_size is None:
+        settings = ms.MultistartSettings()
+    else:                                   # chunks that keep a large (GPU) pool busy
+        settings = ms.MultistartSettings(solve=BatchSettings(pool_size=pool_size),
+                                         chunk_size=max(16384, 4 * pool_size))
     system = ms.aircraft_system(aero, aircraft, (0.0, 0.0, 0.0), settings)
     pb = system.args[0]
     Pd, C_T = _groups(pb.P), float(pb.C_T)
@@ -94,13 +98,14 @@ def _manufactured_problem():
     return settings, system, f_np
 
 
-def bench_multistart(aero, aircraft, tables, *, quick: bool, budget_s: float, log=print) -> dict:
+def bench_multistart(aero, aircraft, tables, *, quick: bool, budget_s: float, log=print,
+                     pool_size: int | None = None) -> dict:
     if quick:
         settings, system, res_np = _manufactured_problem()
         ranges = {f"x{i}": (-3.0, 3.0, 0) for i in range(3)}
         sizes, grid_n, n_sample, problem = [100, 1000], None, 20, "manufactured (3 unknowns)"
     else:
-        settings, system, res_np = _aircraft_problem(aero, aircraft, tables)
+        settings, system, res_np = _aircraft_problem(aero, aircraft, tables, pool_size)
         ranges = settings.start_ranges()
         sizes, grid_n, n_sample, problem = [100, 1000, 10_000, 100_000, 1_000_000], 63_000, 12, \
             "F-16 complete model, 8 unknowns, zero controls, T = 0.2 T_max"
@@ -242,7 +247,8 @@ def _continuation_manufactured() -> dict:
 
 
 # ------------------------------------------------------------------ baselines (issue 13)
-def bench_baselines(aero, aircraft, tables, *, quick: bool, log=print) -> dict:
+def bench_baselines(aero, aircraft, tables, *, quick: bool, log=print,
+                    pool_size: int | None = None) -> dict:
     """eqscan's multistart against SciPy least_squares (≥ 100 starts, finite differences
     and exact Jacobian) and vmapped optimistix LM / Newton, all from the same starts
     (:mod:`eqscan.bench.baselines`): per start and per equilibrium found."""
@@ -252,7 +258,7 @@ def bench_baselines(aero, aircraft, tables, *, quick: bool, log=print) -> dict:
         starts = np.random.default_rng(1).uniform(-3, 3, (256, 3))
         n_scipy, problem = 20, "manufactured (3 unknowns)"
     else:
-        settings, system, _ = _aircraft_problem(aero, aircraft, tables)
+        settings, system, _ = _aircraft_problem(aero, aircraft, tables, pool_size)
         starts = sobol_starts(settings.start_ranges(), 8192, 1)
         n_scipy, problem = 100, "F-16 complete model, 8 unknowns, zero controls, T = 0.2 T_max"
     x0s, tol = system.to_unknowns(starts), settings.solve.tol
@@ -262,8 +268,8 @@ def bench_baselines(aero, aircraft, tables, *, quick: bool, log=print) -> dict:
             "eqscan_sample": _eqscan_run(system, starts[:n_scipy], settings, compile_s)}
     for method in ("lm", "newton") if bl.have_optimistix() else ():
         log(f"baselines: optimistix {method} under vmap ...")
-        runs[f"optimistix_{method}"] = bl.optimistix_batched(system, x0s, method, tol,
-                                                             settings.solve.max_iter)
+        runs[f"optimistix_{method}"] = bl.optimistix_batched(
+            system, x0s, method, tol, settings.solve.max_iter, batch=pool_size or bl.OPTX_BATCH)
     log(f"baselines: SciPy least_squares on {n_scipy} starts (2-point, exact Jacobian) ...")
     for name, jac in (("scipy_fd", False), ("scipy_jac", True)):
         runs[name] = bl.scipy_loop(system, x0s[:n_scipy], tol, jac)
