@@ -44,7 +44,7 @@ def test_metadata_names_machine_versions_and_device(quick_results):
         assert meta["versions"][k]
     assert meta["device"]["devices"] and meta["device"]["x64"] is True
     for k in ("matmul_f64_flops", "triad_bytes_per_s", "elementwise_fma_flops", "divide_per_s",
-              "sqrt_per_s"):
+              "sqrt_per_s", "triad_cache_bytes_per_s"):
         assert _positive(meta["calibration"][k]), k
     mem = quick_results["memory"]
     assert mem["device_kind"] == meta["device"]["device_kind"]

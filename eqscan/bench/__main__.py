@@ -120,8 +120,11 @@ def _default_row(scan: dict) -> dict:
 def _limits(res: dict) -> dict:
     """Achieved FLOP/s and bytes/s of the scan against the machine (roofline terms), and
     the elementwise roofline: seconds per point for the flops, the divisions, the square
-    roots and the bytes at the rates one XLA loop fusion reaches here (calibration), the
-    largest of which bounds the rate of one program on one core."""
+    roots and the bytes (XLA's count, cache-resident: a block's intermediates fit in L2)
+    at the rates one XLA loop fusion reaches here (calibration), the largest of which
+    bounds the rate of one program on one core. Were every counted byte DRAM traffic, the
+    bound would be ``bytes_at_dram_triad_s_per_point`` (reported, not used: it is
+    exceeded in practice)."""
     if "scan" not in res:
         return {}
     scan, cal = res["scan"], res["meta"]["calibration"]
@@ -136,8 +139,9 @@ def _limits(res: dict) -> dict:
     terms = {"flops": tot["flops_per_point"] / cal["elementwise_fma_flops"],
              "divide": ops.get("divide", 0.0) / cal["divide_per_s"],
              "sqrt": ops.get("sqrt", 0.0) / cal["sqrt_per_s"],
-             "bytes_at_triad_bandwidth": tot["bytes_per_point"] / cal["triad_bytes_per_s"]}
+             "bytes_at_cache_triad": tot["bytes_per_point"] / cal["triad_cache_bytes_per_s"]}
     bound = max(terms, key=terms.get)
+    dram = tot["bytes_per_point"] / cal["triad_bytes_per_s"]
     return {"at_n_points": row["n_points"], "flops_per_point": tot["flops_per_point"],
             "bytes_per_point": tot["bytes_per_point"],
             "arithmetic_intensity_flop_per_byte": tot["flops_per_point"] / tot["bytes_per_point"],
@@ -147,6 +151,7 @@ def _limits(res: dict) -> dict:
             "fraction_of_triad_bandwidth": bw / cal["triad_bytes_per_s"],
             "elementwise_roofline_s_per_point": terms, "binding_term": bound,
             "roofline_points_per_s_one_core": 1.0 / terms[bound],
+            "bytes_at_dram_triad_s_per_point": dram,
             "fraction_of_roofline_one_core": row["per_s_best"] * terms[bound]}
 
 

@@ -134,8 +134,9 @@ ELEMENTWISE_CHAIN = 32      # dependent operations per element in each elementwi
 def elementwise_rates(n: int = 1 << 16, reps: int = 5) -> dict:
     """What one XLA loop fusion achieves per second on (n,) f64 in cache: FMA pairs
     (Horner steps, 2 flop each), divisions and square roots (``ELEMENTWISE_CHAIN`` per
-    element, independent across elements, so vector throughput, not latency, is timed).
-    These are the roofs of the scan's grid stage, which is elementwise, not matmul."""
+    element, independent across elements, so vector throughput, not latency, is timed),
+    and the triad's bytes/s with cache-resident arrays. These are the roofs of the scan's
+    grid stage, which is elementwise, not matmul, and whose intermediates live in cache."""
     import jax
     import jax.numpy as jnp
     x = jnp.linspace(0.5, 1.5, n)
@@ -156,6 +157,13 @@ def elementwise_rates(n: int = 1 << 16, reps: int = 5) -> dict:
         jax.block_until_ready(fn(x))
         t = min(_timed(lambda: jax.block_until_ready(fn(x))) for _ in range(3 * reps))
         out[name] = per_elem * n / t
+    # the same triad as calibrate()'s, on arrays that stay in L2 (3 × n × 8 bytes = 1.5 MB):
+    # the bandwidth between XLA fusions whose operands are cache-resident
+    y = x + 1.0
+    triad = jax.jit(lambda x, y: 2.5 * x + y)
+    jax.block_until_ready(triad(x, y))
+    t = min(_timed(lambda: jax.block_until_ready(triad(x, y))) for _ in range(20 * reps))
+    out["triad_cache_bytes_per_s"] = 3 * 8 * n / t
     return out
 
 
