@@ -32,7 +32,9 @@ from eqscan.io.branches import write_branches
 from eqscan.io.multistart_file import write_multistart
 from eqscan.io.branches import read_branches
 from eqscan.multistart.crosscheck import crosscheck
-from eqscan.multistart.run import aircraft_system, multistart_job, refiner
+from eqscan.multistart.run import aircraft_system, refiner
+from eqscan.multistart_stage import multistart_groups, stacked_dims
+from eqscan.io.multistart_cases_file import write_multistart_cases
 from eqscan.io.scan_file import read_seeds, write_scan
 from eqscan.scan.labels import branch_label, equilibrium_labels
 from eqscan.model.aero import build_aero
@@ -190,26 +192,25 @@ def run_parameter_stage(runs, preflighted, cases, seeds, branches, multistart, q
 
 def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkStore,
                          resume: bool, quiet: bool, aero_cache: dict) -> list[tuple]:
-    """The 6-D multistart for every case (control vector of every sweep point), each
-    checkpointed per chunk of starts; cross-checked against this run's branches of the same
-    case. Returns [(case index, result, cross-check or None)]."""
+    """The 6-D multistart for every case (control vector of every sweep point), all cases
+    in one lane pool (:mod:`eqscan.multistart_stage`), checkpointed per chunk of starts;
+    cross-checked against this run's branches of the same case.
+    Returns [(case index, result, cross-check or None)]."""
     out = []
     several = sum(len(c.config.controls.vectors()) for c in cases) > 1   # labels carry "c<i>-"
-    for n, case in enumerate(cases):
-        config = case.config
-        _, aero = _aero_for(config, aero_cache)
-        for k, u in enumerate(config.controls.vectors()):
-            index = n * len(config.controls.vectors()) + k
-            job = multistart_job(aero, config.aircraft, u, config.multistart)
-            prog = Progress(job.n_blocks, f"multistart case {index}" if several else "multistart",
-                            quiet=quiet, unit="chunks")
-            blocks = run_chunks(f"multistart{index:04d}", job.n_blocks, job.compute_block, store,
-                                resume, prog)
-            prog.close()
-            result = job.finish(blocks)
+    groups = multistart_groups([c.config for c in cases], lambda c: _aero_for(c, aero_cache)[1])
+    for g, group in enumerate(groups):
+        job = group.job
+        prog = Progress(job.n_blocks, f"multistart {len(group.indices)} cases" if several
+                        else "multistart", quiet=quiet, unit="chunks")
+        blocks = run_chunks(f"multistart{g:04d}", job.n_blocks, job.compute_block, store,
+                            resume, prog)
+        prog.close()
+        for index, config, u, result in zip(group.indices, group.configs, group.controls,
+                                            job.finish(blocks)):
             out.append((index, result, crosscheck_case(result, branches, index, several,
-                                                       aero, config, u)))
-    return out
+                                                       group.aero, config, u)))
+    return sorted(out, key=lambda t: t[0])
 
 
 def crosscheck_case(result, branches, index, prefixed, aero, config, u):
@@ -371,5 +372,8 @@ def _write_result(out_path, overwrite, pending, tables, config, stages, sweeps, 
         for index, result, check in multistart or ():
             parent = f if len(multistart) == 1 else f.require_group(f"cases/case{index:04d}")
             write_multistart(parent, result, check)
+        if multistart and len(multistart) > 1:
+            write_multistart_cases(f, [r for _, r, _ in multistart],
+                                   *stacked_dims(sweeps, len(multistart), key_unit))
         f.flush()
         pending.raise_if_any()

@@ -73,14 +73,32 @@ class TrimProblem:
     C_T: jax.Array              # T / (½ρV_ref²S)
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class CaseParams:
+    """The part of a :class:`TrimProblem` that differs between multistart cases (controls,
+    thrust, aircraft); stacked along a leading case axis, each solver lane reads its row."""
+
+    P: NondimParams
+    controls_deg: jax.Array     # (3,) δa, δe, δr
+    C_T: jax.Array              # T / (½ρV_ref²S)
+
+
+def case_params(aircraft: Aircraft, controls_deg=(0.0, 0.0, 0.0), thrust_fraction: float = 0.2,
+                reference_speed_mps: float = REFERENCE_SPEED_MPS) -> CaseParams:
+    """Groups at ``reference_speed_mps``, controls and C_T at T = thrust_fraction · T_max."""
+    qS = 0.5 * aircraft.rho_kgm3 * reference_speed_mps**2 * aircraft.S_m2
+    P = static_lef(aircraft.nondim(aircraft.CW_from_speed(reference_speed_mps)))
+    return CaseParams(P, jnp.asarray(controls_deg, dtype=jnp.float64),
+                      jnp.asarray(thrust_fraction * aircraft.T_max_N / qS, dtype=jnp.float64))
+
+
 def make_problem(aero: AeroModel, aircraft: Aircraft, controls_deg=(0.0, 0.0, 0.0),
                  thrust_fraction: float = 0.2,
                  reference_speed_mps: float = REFERENCE_SPEED_MPS) -> TrimProblem:
     """The problem at T = thrust_fraction · T_max (N), groups at ``reference_speed_mps``."""
-    qS = 0.5 * aircraft.rho_kgm3 * reference_speed_mps**2 * aircraft.S_m2
-    P = static_lef(aircraft.nondim(aircraft.CW_from_speed(reference_speed_mps)))
-    return TrimProblem(aero, P, jnp.asarray(controls_deg, dtype=jnp.float64),
-                       jnp.asarray(thrust_fraction * aircraft.T_max_N / qS, dtype=jnp.float64))
+    c = case_params(aircraft, controls_deg, thrust_fraction, reference_speed_mps)
+    return TrimProblem(aero, c.P, c.controls_deg, c.C_T)
 
 
 def full_state(X, P: NondimParams):
@@ -107,13 +125,28 @@ def residual(X, pb: TrimProblem):
     return complete_rhs(X, pb)[jnp.array(ROWS)] * row_weights(pb.P)
 
 
+def residual_case(X, aero: AeroModel, case: CaseParams):
+    """:func:`residual` of the problem ``(aero, case)``: the solver's per-case form."""
+    return residual(X, TrimProblem(aero, case.P, case.controls_deg, case.C_T))
+
+
 _complete_rhs_batch = jax.jit(jax.vmap(complete_rhs, in_axes=(0, None)))
 
 
 def complete_rhs_rows(X, pb: TrimProblem) -> np.ndarray:
     """:func:`complete_rhs` of states X (K, 8) on the host: (K, 10)."""
     X = np.asarray(X, dtype=float).reshape(-1, 8)
-    return np.asarray(_complete_rhs_batch(jnp.asarray(X), pb)) if len(X) else np.zeros((0, 10))
+    if not len(X):
+        return np.zeros((0, 10))
+    return np.asarray(_complete_rhs_batch(jnp.asarray(_pad_rows(X)), pb))[:len(X)]
+
+
+def _pad_rows(a) -> np.ndarray:
+    """``a`` (K, ...) with its first row repeated up to a power of two >= 8 rows, so that
+    the per-equilibrium functions compile for few shapes over many cases."""
+    a = np.asarray(a)
+    k = max(8, 1 << (len(a) - 1).bit_length())
+    return np.concatenate([a, np.repeat(a[:1], k - len(a), axis=0)])
 
 
 def in_range(X):
@@ -199,11 +232,12 @@ def eigenvalues(aero: AeroModel, aircraft: Aircraft, X, controls_deg, thrust_N: 
         return np.zeros((0, 10), complex), np.zeros(0)
     V_e = X[:, 0] * reference_speed_mps
     params = [aircraft.nondim(aircraft.CW_from_speed(float(V))) for V in V_e]
-    P = jax.tree.map(lambda *leaves: jnp.stack(leaves), *params)
+    P = jax.tree.map(lambda *leaves: jnp.asarray(_pad_rows(np.stack(leaves))), *params)
     C_T = thrust_N / (0.5 * aircraft.rho_kgm3 * V_e**2 * aircraft.S_m2)
     x = state_at_own_speed(X, aircraft, reference_speed_mps)
-    jac = np.asarray(_jacobians(aero, P, jnp.asarray(x), jnp.asarray(controls_deg, float),
-                                jnp.asarray(C_T)))
+    jac = np.asarray(_jacobians(aero, P, jnp.asarray(_pad_rows(x)),
+                                jnp.asarray(controls_deg, float),
+                                jnp.asarray(_pad_rows(C_T))))[:len(X)]
     ev = np.linalg.eigvals(jac)
     order = np.lexsort((ev.imag, ev.real), axis=-1)   # deterministic order: by Re, then Im
     return np.take_along_axis(ev, order, axis=-1), 2.0 * V_e / aircraft.cbar_m

@@ -24,6 +24,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
@@ -100,7 +102,10 @@ class System:
     starts to (m, n) unknowns (host). ``canonical`` maps (m, n) converged states to one
     representative each (e.g. attitude ranges); ``periodic`` lists the 2π-periodic
     unknowns (wrapped distance when clustering); ``symmetric_index`` = (β, p, r) columns,
-    or None. Units and names label the file.
+    or None. Units and names label the file. ``case_args`` (a tuple of PyTrees with a
+    leading case axis) and ``case`` pick one case of a family: ``residual`` is then called
+    as ``residual(X, *args, *case_args[case])`` (:func:`eqscan.solve.batched.solve_batch`),
+    and the systems of one family, differing only in ``case``, share one lane pool.
     """
 
     residual: Callable
@@ -113,36 +118,40 @@ class System:
     symmetric_index: tuple[int, int, int] | None = None
     unknown_names: tuple[str, ...] = ()
     unknown_units: tuple[str, ...] = ()
+    case_args: tuple = ()
+    case: int = 0
+
+    def solve(self, x0, settings: BatchSettings, case=None):
+        """:func:`solve_batch` from unknowns ``x0`` (N, n); ``case`` (N,) defaults to this
+        system's case for every start."""
+        case = np.full(len(x0), self.case) if case is None else case
+        return solve_batch(self.residual, x0, self.args, settings=settings,
+                           in_range=self.in_range, x_scale=self.x_scale,
+                           case_args=self.case_args, case=case)
 
 
 def aircraft_system(aero: AeroModel, aircraft: Aircraft, controls_deg,
                     settings: MultistartSettings) -> System:
-    """The F-16 equilibrium problem of :mod:`eqscan.multistart.equilibrium`."""
+    """The F-16 equilibrium problem of :mod:`eqscan.multistart.equilibrium` (one case)."""
     V_ref = settings.reference_speed_mps
-    pb = eq.make_problem(aero, aircraft, controls_deg, settings.thrust_fraction, V_ref)
-    return System(eq.residual, (pb,), eq.X_SCALE,
-                  lambda s: eq.starts_to_unknowns(s, aircraft, V_ref), eq.in_range,
-                  eq.canonical, periodic=(6, 7), symmetric_index=(2, 3, 5),
-                  unknown_names=eq.UNKNOWN_NAMES, unknown_units=eq.UNKNOWN_UNITS)
+    params = eq.case_params(aircraft, controls_deg, settings.thrust_fraction, V_ref)
+    return aircraft_systems(aero, [aircraft], [params], V_ref)[0]
+
+
+def aircraft_systems(aero: AeroModel, aircraft: list[Aircraft], params: list,
+                     reference_speed_mps: float) -> list[System]:
+    """One system per case (``aircraft[k]``, :class:`~eqscan.multistart.equilibrium.
+    CaseParams` ``params[k]``), sharing the residual and the stacked case parameters."""
+    stacked = (jax.tree.map(lambda *leaves: jnp.asarray(np.stack(leaves)), *params),)
+    args = (aero,)
+    return [System(eq.residual_case, args, eq.X_SCALE,
+                   lambda s, a=a: eq.starts_to_unknowns(s, a, reference_speed_mps),
+                   eq.in_range, eq.canonical, periodic=(6, 7), symmetric_index=(2, 3, 5),
+                   unknown_names=eq.UNKNOWN_NAMES, unknown_units=eq.UNKNOWN_UNITS,
+                   case_args=stacked, case=k) for k, a in enumerate(aircraft)]
 
 
 # ------------------------------------------------------------------ solving
-class _Cursor:
-    """Chunks of a re-iterable start source, fetched in increasing order in one pass."""
-
-    def __init__(self, source: StartChunks):
-        self._source, self._it, self._next = source, iter(source), 0
-
-    def get(self, i: int) -> np.ndarray:
-        if i < self._next:
-            self._it, self._next = iter(self._source), 0
-        while self._next < i:
-            next(self._it)
-            self._next += 1
-        self._next += 1
-        return next(self._it)
-
-
 def _as_chunks(starts, chunk_size: int) -> StartChunks:
     if isinstance(starts, StartChunks):
         return starts
@@ -154,9 +163,7 @@ def _as_chunks(starts, chunk_size: int) -> StartChunks:
 def warm_up(system: System, solve: BatchSettings, start) -> float:
     """Compile the solver for ``system`` (one start); returns the wall time (s)."""
     t0 = time.perf_counter()
-    x0 = system.to_unknowns(np.asarray(start, dtype=float).reshape(1, -1))
-    solve_batch(system.residual, x0, system.args, settings=solve, in_range=system.in_range,
-                x_scale=system.x_scale)
+    system.solve(system.to_unknowns(np.asarray(start, dtype=float).reshape(1, -1)), solve)
     return time.perf_counter() - t0
 
 
@@ -165,70 +172,113 @@ class MultistartJob:
     them), then finished: ``finish(blocks)`` classifies all starts (:func:`classify`).
 
     ``starts`` is an (N, d) array or a :class:`StartChunks` in chunks of
-    ``settings.chunk_size``; each block is one ``solve_batch`` call on the same compiled
-    pool, with ``starts``, ``x``, ``status``, ``iterations`` and ``residual`` per start.
-    ``describe(out)``, when given, adds model-specific columns to the finished result.
+    ``settings.chunk_size``. ``system`` is one :class:`System`, or a list of the systems of
+    one family (same residual and case parameters, different ``case``): every case then
+    runs from the same N starts, all of them in one lane pool, and the blocks are chunks of
+    the case-major sequence of the C·N (case, start) pairs. Each block is one
+    ``solve_batch`` call with ``starts``, ``x``, ``status``, ``iterations``, ``residual``
+    and ``case`` (position in the list) per pair. ``describe(out, k)``, when given, adds
+    model-specific columns to case k's finished result.
     """
 
-    def __init__(self, system: System, starts, settings: MultistartSettings,
-                 describe: Callable[[dict], None] | None = None):
-        self.system, self.settings, self.describe = system, settings, describe
+    def __init__(self, system: System | list[System], starts, settings: MultistartSettings,
+                 describe: Callable[[dict, int], None] | None = None):
+        self.systems = [system] if isinstance(system, System) else list(system)
+        self.system, self.settings, self.describe = self.systems[0], settings, describe
+        _check_family(self.systems)
         self.source = _as_chunks(starts, settings.chunk_size)
         if self.source.chunk != settings.chunk_size and isinstance(starts, StartChunks):
             raise ValueError(f"MultistartJob: starts come in chunks of {self.source.chunk}, "
                              f"settings.chunk_size = {settings.chunk_size}")
-        self._cursor = _Cursor(self.source)
+        self._total = self.source.n_total * len(self.systems)
         self._compile_s = 0.0
         self._t0: float | None = None
 
     @property
     def n_blocks(self) -> int:
-        return self.source.n_chunks
+        return -(-self._total // self.settings.chunk_size)
 
     def compute_block(self, i: int) -> dict[str, np.ndarray]:
         """Solve chunk i (the first call also compiles the solver, timed apart)."""
         if self._t0 is None:
             self._compile_s = warm_up(self.system, self.settings.solve,
-                                      next(iter(_as_chunks(self.source, 1)))[0])
+                                      self.source.rows(0, 1)[0])
             self._t0 = time.perf_counter()
-        s = self._cursor.get(i)
-        r = solve_batch(self.system.residual, self.system.to_unknowns(s), self.system.args,
-                        settings=self.settings.solve, in_range=self.system.in_range,
-                        x_scale=self.system.x_scale)
-        return {"starts": s, "x": r.x, "status": r.status, "iterations": r.iterations,
-                "residual": r.residual_norm}
+        n, m = self.source.n_total, self.settings.chunk_size
+        lo, hi = i * m, min((i + 1) * m, self._total)
+        starts, x0, case, pos = [], [], [], []
+        for k in range(lo // n, (hi - 1) // n + 1):
+            a, b = max(lo - k * n, 0), min(hi - k * n, n)
+            starts.append(self.source.rows(a, b))
+            x0.append(self.systems[k].to_unknowns(starts[-1]))
+            case.append(np.full(b - a, self.systems[k].case))
+            pos.append(np.full(b - a, k))
+        r = self.system.solve(np.concatenate(x0), self.settings.solve, np.concatenate(case))
+        return {"starts": np.concatenate(starts), "x": r.x, "status": r.status,
+                "iterations": r.iterations, "residual": r.residual_norm,
+                "case": np.concatenate(pos)}
 
     def finish(self, blocks: list[dict]) -> dict:
-        """``{"per_start", "clusters", "status_counts", "timing"}`` (plus ``describe``'s)."""
+        """The single case's ``{"per_start", "clusters", "status_counts", "timing"}``
+        (plus ``describe``'s); :meth:`finish_cases` for a family."""
+        if len(self.systems) != 1:
+            raise ValueError(f"MultistartJob.finish: {len(self.systems)} cases, use "
+                             f"finish_cases")
+        return self.finish_cases(blocks)[0]
+
+    def finish_cases(self, blocks: list[dict]) -> list[dict]:
+        """:meth:`finish`'s dict for every case, in the order of the systems. Each case's
+        ``timing`` holds the job's compile time, its share of the solve time (by its
+        lane-iterations) and the job's rate ``solves_per_s``."""
         t_solved = time.perf_counter()
-        per_start = {k: np.concatenate([np.asarray(b[k]) for b in blocks]) for k in blocks[0]}
-        per_start["status"] = per_start["status"].astype(np.int8)
-        clusters = classify(self.system, per_start, self.settings)
-        n = per_start["x"].shape[0]
         solve_s = t_solved - self._t0 if self._t0 is not None else 0.0
-        timing = {"compile_s": self._compile_s, "solve_s": solve_s,
-                  "classify_s": time.perf_counter() - t_solved, "n_starts": n,
-                  "solves_per_s": n / solve_s if solve_s > 0 else 0.0}
-        timing.update(vmapped_loop_cost(per_start["iterations"], self.settings.solve.pool_size))
-        out = {"per_start": per_start, "clusters": clusters,
-               "status_counts": status_counts(per_start["status"]), "timing": timing,
-               "unknown_names": self.system.unknown_names,
-               "unknown_units": self.system.unknown_units}
-        if self.describe is not None:
-            self.describe(out)
+        flat = {k: np.concatenate([np.asarray(b[k]) for b in blocks]) for k in blocks[0]}
+        pos = flat.pop("case")
+        work = np.bincount(pos, weights=flat["iterations"] + 1.0, minlength=len(self.systems))
+        out = []
+        for k, system in enumerate(self.systems):
+            t0 = time.perf_counter()
+            per_start = {key: v[pos == k] for key, v in flat.items()}
+            per_start["status"] = per_start["status"].astype(np.int8)
+            clusters = classify(system, per_start, self.settings)
+            timing = {"compile_s": self._compile_s,
+                      "solve_s": solve_s * work[k] / max(work.sum(), 1.0),
+                      "classify_s": time.perf_counter() - t0,
+                      "n_starts": per_start["x"].shape[0],
+                      "solves_per_s": pos.size / solve_s if solve_s > 0 else 0.0}
+            timing.update(vmapped_loop_cost(per_start["iterations"],
+                                            self.settings.solve.pool_size))
+            res = {"per_start": per_start, "clusters": clusters,
+                   "status_counts": status_counts(per_start["status"]), "timing": timing,
+                   "unknown_names": system.unknown_names,
+                   "unknown_units": system.unknown_units}
+            if self.describe is not None:
+                self.describe(res, k)
+            out.append(res)
         return out
 
-    def run(self, progress=None) -> dict:
-        """Every block in memory, then :meth:`finish` (no checkpoints).
-        ``progress(done, total)`` counts blocks."""
+    def run(self, progress=None) -> dict | list[dict]:
+        """Every block in memory, then :meth:`finish` (one case) or :meth:`finish_cases`
+        (no checkpoints). ``progress(done, total)`` counts blocks."""
         blocks = []
         for i in range(self.n_blocks):
             blocks.append(self.compute_block(i))
             if progress is not None:
                 (progress.as_callback() if hasattr(progress, "as_callback") else progress)(
                     i + 1, self.n_blocks)
-        return self.finish(blocks)
+        return self.finish(blocks) if len(self.systems) == 1 else self.finish_cases(blocks)
 
+
+def _check_family(systems: list[System]) -> None:
+    """The systems of one job must differ in their case only (one compiled pool)."""
+    first = systems[0]
+    for s in systems[1:]:
+        same = (s.residual is first.residual and s.args is first.args
+                and s.case_args is first.case_args and s.in_range is first.in_range
+                and np.array_equal(s.x_scale, first.x_scale))
+        if not same:
+            raise ValueError("MultistartJob: the systems of one job must share residual, "
+                             "args, case_args, in_range and x_scale (only case differs)")
 
 def solve_starts(system: System, starts, settings: MultistartSettings, *,
                  progress=None) -> dict:
@@ -243,6 +293,7 @@ def solve_starts(system: System, starts, settings: MultistartSettings, *,
             progress(i + 1, job.n_blocks)
     out = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
     out["status"] = out["status"].astype(np.int8)
+    del out["case"]
     out["solve_s"] = time.perf_counter() - job._t0
     return out
 
@@ -347,19 +398,22 @@ def multistart_job(aero: AeroModel, aircraft: Aircraft, controls,
     ``stable``, the residuals of ``eom.rhs`` (``residual_rhs``: max over the ten rows), and
     the run's constants (``thrust_N``, ``reference_speed_mps``, ``controls_deg``).
     """
-    controls_deg = np.asarray(controls, dtype=float).reshape(3)
-    system = aircraft_system(aero, aircraft, controls_deg, settings)
+    from eqscan.multistart.cases import Cases, multistart_cases_job   # cases builds on run
+    cases = Cases.single(controls, settings.thrust_fraction)
+    return multistart_cases_job(aero, aircraft, cases, settings).job
+
+
+def describe_case(out: dict, aero, aircraft: Aircraft, controls_deg, settings:
+                  MultistartSettings) -> None:
+    """What :func:`multistart_job`'s ``finish`` adds to the core's dict of one case, whose
+    settings (``settings.thrust_fraction`` included) and aircraft are given."""
+    t0 = time.perf_counter()
     thrust_N = settings.thrust_fraction * aircraft.T_max_N
-
-    def describe(out: dict) -> None:
-        t0 = time.perf_counter()
-        describe_clusters(out["clusters"], aero, aircraft, controls_deg, thrust_N, settings)
-        out["timing"]["eigen_s"] = time.perf_counter() - t0
-        out.update(thrust_N=thrust_N, T_max_N=aircraft.T_max_N, controls_deg=controls_deg,
-                   reference_speed_mps=settings.reference_speed_mps, settings=settings,
-                   start_names=tuple(eq.START_NAMES), start_units=eq.START_UNITS)
-
-    return MultistartJob(system, settings.starts(chunk=settings.chunk_size), settings, describe)
+    describe_clusters(out["clusters"], aero, aircraft, controls_deg, thrust_N, settings)
+    out["timing"]["eigen_s"] = time.perf_counter() - t0
+    out.update(thrust_N=thrust_N, T_max_N=aircraft.T_max_N, controls_deg=controls_deg,
+               reference_speed_mps=settings.reference_speed_mps, settings=settings,
+               start_names=tuple(eq.START_NAMES), start_units=eq.START_UNITS)
 
 
 def run_multistart(aero: AeroModel, aircraft: Aircraft, controls, settings: MultistartSettings
@@ -387,8 +441,6 @@ def refiner(system: System, settings: MultistartSettings) -> Callable:
     """``x (M, n) -> (x, converged)``: the multistart's own solver (same compiled pool) from
     approximate states, e.g. branch points interpolated in thrust for the cross-check."""
     def refine(x):
-        r = solve_batch(system.residual, np.asarray(x, dtype=float), system.args,
-                        settings=settings.solve, in_range=system.in_range,
-                        x_scale=system.x_scale)
+        r = system.solve(np.asarray(x, dtype=float), settings.solve)
         return r.x, r.status == Status.CONVERGED
     return refine

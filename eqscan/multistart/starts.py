@@ -50,6 +50,13 @@ class StartChunks:
         return StartChunks(lambda lo, hi: fn(make(lo, hi)), self.n_total, self.chunk,
                            self.names if names is None else names)
 
+    def rows(self, lo: int, hi: int) -> np.ndarray:
+        """Starts ``lo`` to ``hi - 1`` as one (hi - lo, d) array (the same values as the
+        pieces hold there)."""
+        if not 0 <= lo <= hi <= self.n_total:
+            raise IndexError(f"rows {lo}:{hi} outside 0:{self.n_total}")
+        return self._make(lo, hi)
+
     def array(self) -> np.ndarray:
         """All starts as one (n_total, d) array."""
         return self._make(0, self.n_total)

@@ -46,6 +46,7 @@ _LAMBDA_MAX = 1e16      # LM: stalled beyond this damping
 _ALPHA_MIN = 1e-12      # Newton: stalled below this step fraction
 _EVAL_BLOCK = 32        # lanes per evaluation of f; pool_size is a multiple, >= 2 blocks
 _QUEUE = 16              # starts queued on the device per call, in units of pool_size
+_MIN_CASES = 16         # case_args rows compiled at least (padded): small families share
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,6 +109,7 @@ class _Lanes(NamedTuple):
     it: jax.Array       # (C,) int32
     bad: jax.Array      # (C,) int32 out-of-range / non-finite trials so far
     status: jax.Array   # (C,) int32: Status, RUNNING, FRESH or IDLE
+    case: jax.Array     # (C,) int32 row of ``case_args`` this lane's start reads
     method: _LM | _Newton
 
 
@@ -116,7 +118,8 @@ def _empty_lanes(c: int, n: int, method: str) -> _Lanes:
     m = (_LM(zf(c, n, n), zf(c), zf(c), zf(c)) if method == "lm"
          else _Newton(zf(c, n), zf(c), zf(c)))
     zi = lambda: jnp.zeros(c, jnp.int32)      # distinct buffers: the pool is donated
-    return _Lanes(zf(c, n), zf(c), zf(c), zf(c, n), zi(), zi(), jnp.full(c, IDLE, jnp.int32), m)
+    return _Lanes(zf(c, n), zf(c), zf(c), zf(c, n), zi(), zi(), jnp.full(c, IDLE, jnp.int32),
+                  zi(), m)
 
 
 class _Static(NamedTuple):
@@ -182,20 +185,27 @@ def _update_newton(m: _Newton, fresh, good, cost, cost_t, jac_t, f_t):
     return accept, new, alpha < _ALPHA_MIN
 
 
-def _iterate(lanes: _Lanes, scale, args, st: _Static, tl: _Tols) -> _Lanes:
-    """One trial per active lane: evaluate, accept or reject, update the status."""
+def _iterate(lanes: _Lanes, scale, args, case_args, st: _Static, tl: _Tols) -> _Lanes:
+    """One trial per active lane: evaluate, accept or reject, update the status.
+
+    Each lane evaluates ``f(z * scale, *args, *case_args[case])``: its own row of every
+    leaf of ``case_args`` (gathered per lane, so a case is data, never a new program)."""
     fresh = lanes.status == FRESH
     active = fresh | (lanes.status == RUNNING)
     h, pred = _propose(lanes)
     h = jnp.where(fresh[:, None] | ~jnp.isfinite(h), 0.0, h)
     z_t = lanes.z + h
-    fz = lambda z: st.f(z * scale, *args)
-    fjac = residual_and_jacobian(fz)
     inside_at = ((lambda z: jnp.bool_(True)) if st.in_range is None
                  else (lambda z: jnp.asarray(st.in_range(z * scale), bool)))
+
+    def lane(z, case):
+        mine = jax.tree.map(lambda a: a[case], case_args)
+        fz = lambda z: st.f(z * scale, *args, *mine)
+        return (*residual_and_jacobian(fz)(z), inside_at(z))
+
     # f in blocks of _EVAL_BLOCK lanes, looped (>= 2 trips): XLA then compiles f for the
     # same shapes whatever the pool size, so a matmul or a sum inside f rounds the same way.
-    jac_t, f_t, inside = lax.map(lambda z: (*fjac(z), inside_at(z)), z_t,
+    jac_t, f_t, inside = lax.map(lambda zc: lane(*zc), (z_t, lanes.case),
                                  batch_size=_EVAL_BLOCK)
     finite = jnp.all(jnp.isfinite(f_t), axis=1) & jnp.all(jnp.isfinite(jac_t), axis=(1, 2))
     good = inside & finite
@@ -231,7 +241,7 @@ def _iterate(lanes: _Lanes, scale, args, st: _Static, tl: _Tols) -> _Lanes:
     s = jnp.where(fresh & ~finite, Status.DIVERGED, s)
     s = jnp.where(fresh & ~inside, Status.OUT_OF_RANGE, s)
 
-    new = _Lanes(z, cost, res, g, it, bad, s, m)
+    new = _Lanes(z, cost, res, g, it, bad, s, lanes.case, m)
     keep = lambda a, b: jnp.where(active.reshape(active.shape + (1,) * (a.ndim - 1)), a, b)
     return jax.tree.map(keep, new, lanes)
 
@@ -250,7 +260,7 @@ class _Pool(NamedTuple):
     out_res: jax.Array      # (Q + C,)
 
 
-def _retire_and_refill(p: _Pool, queue_z, queue_idx, n_queue) -> _Pool:
+def _retire_and_refill(p: _Pool, queue_z, queue_idx, queue_case, n_queue) -> _Pool:
     """Record the lanes that stopped and load the next queued starts into free lanes."""
     l = p.lanes
     done = (p.owner >= 0) & (l.status >= 0)
@@ -263,7 +273,8 @@ def _retire_and_refill(p: _Pool, queue_z, queue_idx, n_queue) -> _Pool:
     zero = jnp.zeros_like(l.it)
     status = jnp.where(take, FRESH, jnp.where(free, IDLE, l.status))
     lanes = l._replace(z=jnp.where(take[:, None], queue_z[q], l.z), status=status,
-                       it=jnp.where(take, zero, l.it), bad=jnp.where(take, zero, l.bad))
+                       it=jnp.where(take, zero, l.it), bad=jnp.where(take, zero, l.bad),
+                       case=jnp.where(take, queue_case[q], l.case))
     return _Pool(lanes, jnp.where(take, queue_idx[q], jnp.where(free, -1, p.owner)),
                  p.taken + jnp.sum(take, dtype=jnp.int32),
                  p.n_out + jnp.sum(done, dtype=jnp.int32), put(p.out_idx, p.owner),
@@ -271,15 +282,15 @@ def _retire_and_refill(p: _Pool, queue_z, queue_idx, n_queue) -> _Pool:
                  put(p.out_res, l.res))
 
 
-def _advance_impl(lanes, owner, queue_z, queue_idx, n_queue, more, n_iter, scale, args,
-                  tl: _Tols, st: _Static) -> _Pool:
+def _advance_impl(lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n_iter, scale,
+                  args, case_args, tl: _Tols, st: _Static) -> _Pool:
     """Iterate, retiring and refilling lanes after every iteration, until ``n_iter``
     iterations, no lane busy, or the queue is empty while the host holds ``more`` starts."""
     q, c = queue_idx.shape[0], owner.shape[0]
     z0 = lambda *s, dt=float: jnp.zeros((q + c,) + s, dt)
     p = _Pool(lanes, owner, jnp.int32(0), jnp.int32(0), jnp.full(q + c, -1, owner.dtype),
               z0(lanes.z.shape[1]), z0(dt=jnp.int32), z0(dt=jnp.int32), z0())
-    p = _retire_and_refill(p, queue_z, queue_idx, n_queue)
+    p = _retire_and_refill(p, queue_z, queue_idx, queue_case, n_queue)
 
     def busy(carry):
         k, p = carry
@@ -288,8 +299,8 @@ def _advance_impl(lanes, owner, queue_z, queue_idx, n_queue, more, n_iter, scale
 
     def step(carry):
         k, p = carry
-        p = p._replace(lanes=_iterate(p.lanes, scale, args, st, tl))
-        return k + 1, _retire_and_refill(p, queue_z, queue_idx, n_queue)
+        p = p._replace(lanes=_iterate(p.lanes, scale, args, case_args, st, tl))
+        return k + 1, _retire_and_refill(p, queue_z, queue_idx, queue_case, n_queue)
 
     return lax.while_loop(busy, step, (jnp.int32(0), p))[1]
 
@@ -300,8 +311,15 @@ _advance = jax.jit(_advance_impl, static_argnames="st", donate_argnums=(0, 1))
 # --------------------------------------------------------------------------- host driver
 def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSettings(),
                 in_range: Callable | None = None, x_scale=None,
-                progress: Callable[[int, int], None] | None = None) -> BatchResult:
+                progress: Callable[[int, int], None] | None = None,
+                case_args: tuple = (), case=None) -> BatchResult:
     """Solve ``f(x, *args) = 0`` from every start in ``x0``; never raises for a bad start.
+
+    With ``case_args`` (a tuple of PyTrees whose leaves all have a leading *case* axis of
+    length M) and ``case`` ((N,) ints in [0, M), default 0), start i solves
+    ``f(x, *args, *case_args[case[i]])``: many problems of one shape share the pool, and
+    lanes of different cases mix in it. The case axis is padded to a power of two (at
+    least 16), so other values, or any M up to the same power, reuse the compiled pool.
 
     ``f`` maps ``x`` (n,) to (n,) and must be a pure JAX function; pass the same function
     object on each call to reuse the compiled pool (``args`` are traced, so they may change).
@@ -319,7 +337,10 @@ def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
     n, s = feed.n, settings
     scale = np.ones(n) if x_scale is None else np.broadcast_to(
         np.asarray(x_scale, dtype=float), (n,)).copy()
-    out_shape = jax.eval_shape(lambda x: f(x, *args), jax.ShapeDtypeStruct((n,), float)).shape
+    case_args, case_of = _case_table(case_args, case, feed.total)
+    row0 = jax.tree.map(lambda a: a[0], case_args)
+    out_shape = jax.eval_shape(lambda x: f(x, *args, *row0),
+                               jax.ShapeDtypeStruct((n,), float)).shape
     check_square(out_shape, n, "solve_batch")
     st, tl = _Static(f, in_range, s.method), _Tols.of(s)
     c = s.pool_size
@@ -331,9 +352,12 @@ def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
             break
         queue_z, queue_idx = np.zeros((_QUEUE * c, n)), np.full(_QUEUE * c, -1, np.int64)
         queue_z[:idx.size], queue_idx[:idx.size] = starts / scale, idx
+        queue_case = np.zeros(_QUEUE * c, np.int32)
+        queue_case[:idx.size] = case_of(idx)
         p = _advance(lanes, owner, jnp.asarray(queue_z), jnp.asarray(queue_idx),
-                     jnp.int32(idx.size), jnp.bool_(feed.has_more(idx.size)),
-                     jnp.int32(s.iters_per_call), jnp.asarray(scale), args, tl, st)
+                     jnp.asarray(queue_case), jnp.int32(idx.size),
+                     jnp.bool_(feed.has_more(idx.size)), jnp.int32(s.iters_per_call),
+                     jnp.asarray(scale), args, case_args, tl, st)
         lanes, owner = p.lanes, p.owner
         taken, n_out, *rec = jax.device_get((p.taken, p.n_out, p.out_idx, p.out_z,
                                              p.out_status, p.out_it, p.out_res))
@@ -345,6 +369,31 @@ def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
         if progress is not None and n_out:
             progress(done, feed.total if feed.total is not None else feed.read)
     return out.result(feed.read)
+
+
+def _case_table(case_args: tuple, case, total: int | None):
+    """``case_args`` with the case axis padded to a power of two >= ``_MIN_CASES`` (last
+    row repeated), and a map from start indices to their case; checks shapes and indices."""
+    leaves = jax.tree.leaves(case_args)
+    sizes = {np.shape(a)[0] if np.ndim(a) else None for a in leaves}
+    if len(sizes) > 1 or None in sizes:
+        raise ValueError(f"solve_batch: every leaf of case_args needs the same leading case "
+                         f"axis, got shapes {sorted({np.shape(a) for a in leaves})}")
+    m = sizes.pop() if sizes else 1
+    pad = max(1 << (m - 1).bit_length(), _MIN_CASES) - m
+    padded = jax.tree.map(lambda a: jnp.concatenate([jnp.asarray(a), jnp.repeat(
+        jnp.asarray(a)[-1:], pad, axis=0)]), case_args)
+    if case is None:
+        return padded, lambda idx: np.zeros(idx.size, np.int32)
+    case = np.asarray(case)
+    if case.ndim != 1 or (total is not None and case.size != total):
+        raise ValueError(f"solve_batch: case must have shape ({total},), got {case.shape}")
+    if case.size and (not np.issubdtype(case.dtype, np.integer) or case.min() < 0
+                      or case.max() >= m):
+        raise ValueError(f"solve_batch: case indices must be integers in [0, {m}), got "
+                         f"{case.min()}..{case.max()}")
+    case = case.astype(np.int32)
+    return padded, lambda idx: case[idx]
 
 
 class _Feed:
