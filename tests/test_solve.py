@@ -103,6 +103,19 @@ def test_batch_local_min_out_of_range_and_diverged():
     assert blow_up.status[0] == Status.DIVERGED
 
 
+def test_batch_stall_window_stops_slow_starts_early_and_keeps_roots():
+    """A start that creeps towards the local minimum stops after one stall window (its
+    |f| no longer halves) instead of waiting for the gradient test; a root is unaffected.
+    Same compiled pool as above: the window is traced data."""
+    starts = np.array([[1.5, 0.2], [3.0, 0.0], [-1.5, 0.3]])     # the last -> root -2.1038
+    plain = solve_batch(cubic_with_local_min, starts, settings=BatchSettings(gtol=0.0))
+    early = solve_batch(cubic_with_local_min, starts,
+                        settings=BatchSettings(gtol=0.0, stall_window=6))
+    assert list(early.status) == [Status.MAX_ITER] * 2 + [Status.CONVERGED]
+    assert np.all(early.iterations[:2] <= 12) and np.all(plain.iterations[:2] > 12)
+    assert plain.status[2] == Status.CONVERGED and np.array_equal(early.x[2], plain.x[2])
+
+
 def test_batch_newton_reports_singular_jacobian():
     r = solve_batch(inconsistent_linear, np.array([[0.3, 0.2], [5.0, -1.0]]),
                     settings=BatchSettings(method="newton"))

@@ -65,6 +65,12 @@ class BatchSettings:
     sing_tol: float = setting(1e-14, lo=0.0, hi=1.0,
                               doc="newton: SINGULAR when the LU pivot ratio is below this")
     lambda0: float = setting(1e-3, lo=1e-12, hi=1e12, doc="lm: initial damping, in units of d")
+    stall_window: int = setting(0, lo=0, hi=1_000_000,
+                                doc="every this many iterations, a start whose max |f| has not "
+                                    "fallen below stall_factor times its value one window "
+                                    "earlier stops as stalled (0: never)")
+    stall_factor: float = setting(0.5, lo=0.0, hi=1.0,
+                                  doc="decrease of max |f| required per stall_window")
     pool_size: int = setting(256, lo=2 * _EVAL_BLOCK, hi=1 << 20,
                              doc=f"lanes advanced together, a multiple of {_EVAL_BLOCK}")
     iters_per_call: int = setting(64, lo=1, hi=1_000_000,
@@ -109,6 +115,7 @@ class _Lanes(NamedTuple):
     it: jax.Array       # (C,) int32
     bad: jax.Array      # (C,) int32 out-of-range / non-finite trials so far
     status: jax.Array   # (C,) int32: Status, RUNNING, FRESH or IDLE
+    res_mark: jax.Array  # (C,) max |f| at the last stall_window mark
     case: jax.Array     # (C,) int32 row of ``case_args`` this lane's start reads
     method: _LM | _Newton
 
@@ -119,7 +126,7 @@ def _empty_lanes(c: int, n: int, method: str) -> _Lanes:
          else _Newton(zf(c, n), zf(c), zf(c)))
     zi = lambda: jnp.zeros(c, jnp.int32)      # distinct buffers: the pool is donated
     return _Lanes(zf(c, n), zf(c), zf(c), zf(c, n), zi(), zi(), jnp.full(c, IDLE, jnp.int32),
-                  zi(), m)
+                  zf(c), zi(), m)
 
 
 class _Static(NamedTuple):
@@ -140,11 +147,14 @@ class _Tols(NamedTuple):
     x_max: jax.Array
     sing_tol: jax.Array
     lambda0: jax.Array
+    stall_window: jax.Array
+    stall_factor: jax.Array
 
     @classmethod
     def of(cls, s: BatchSettings) -> _Tols:
         return cls(*(jnp.asarray(v) for v in (s.tol, s.gtol, s.max_iter, s.max_bad_trials,
-                                               s.x_max, s.sing_tol, s.lambda0)))
+                                               s.x_max, s.sing_tol, s.lambda0, s.stall_window,
+                                               s.stall_factor)))
 
 
 # --------------------------------------------------------------------------- one iteration
@@ -228,6 +238,10 @@ def _iterate(lanes: _Lanes, scale, args, case_args, st: _Static, tl: _Tols) -> _
     it = lanes.it + (active & ~fresh)
     bad = lanes.bad + (active & ~fresh & ~good)
     g_inf = jnp.max(jnp.abs(g), axis=1)
+    mark = (active & ~fresh & (tl.stall_window > 0)
+            & (it % jnp.maximum(tl.stall_window, 1) == 0))
+    stalled = stalled | (mark & (res > tl.stall_factor * lanes.res_mark))
+    res_mark = jnp.where(mark | fresh, res, lanes.res_mark)
 
     s = jnp.full_like(lanes.status, RUNNING)
     s = jnp.where(it >= tl.max_iter, Status.MAX_ITER, s)
@@ -241,7 +255,7 @@ def _iterate(lanes: _Lanes, scale, args, case_args, st: _Static, tl: _Tols) -> _
     s = jnp.where(fresh & ~finite, Status.DIVERGED, s)
     s = jnp.where(fresh & ~inside, Status.OUT_OF_RANGE, s)
 
-    new = _Lanes(z, cost, res, g, it, bad, s, lanes.case, m)
+    new = _Lanes(z, cost, res, g, it, bad, s, res_mark, lanes.case, m)
     keep = lambda a, b: jnp.where(active.reshape(active.shape + (1,) * (a.ndim - 1)), a, b)
     return jax.tree.map(keep, new, lanes)
 
