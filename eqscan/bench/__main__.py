@@ -37,7 +37,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sections", default="scan,multistart,continuation",
                    help="comma-separated subset of scan, multistart, continuation, "
                         "bifurcation (opt-in: generic diagram and fold curve), "
-                        "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy)")
+                        "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy), "
+                        "cases (opt-in: many multistart cases in one pool vs one by one, "
+                        "and the rate at 1e5 starts)")
     return p
 
 
@@ -82,6 +84,9 @@ def run(args) -> dict:
     if "bifurcation" in sections:
         from eqscan.bench import bifurcation_bench
         res["bifurcation"] = bifurcation_bench.run(quick=args.quick, log=_log)
+    if "cases" in sections:
+        from eqscan.bench import cases_bench
+        res["cases"] = cases_bench.run(aero, aircraft, quick=args.quick, log=_log)
     if "f16_bifurcation" in sections:
         from eqscan.bench import f16_bifurcation_bench
         res["f16_bifurcation"] = f16_bifurcation_bench.run(aero, quick=args.quick, log=_log)
