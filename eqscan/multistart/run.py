@@ -235,10 +235,13 @@ class MultistartJob:
         flat = {k: np.concatenate([np.asarray(b[k]) for b in blocks]) for k in blocks[0]}
         pos = flat.pop("case")
         work = np.bincount(pos, weights=flat["iterations"] + 1.0, minlength=len(self.systems))
+        if np.any(np.diff(pos) < 0):
+            raise ValueError("MultistartJob.finish_cases: blocks out of order")
+        bounds = np.searchsorted(pos, np.arange(len(self.systems) + 1))   # case-major runs
         out = []
         for k, system in enumerate(self.systems):
             t0 = time.perf_counter()
-            per_start = {key: v[pos == k] for key, v in flat.items()}
+            per_start = {key: v[bounds[k]:bounds[k + 1]] for key, v in flat.items()}
             per_start["status"] = per_start["status"].astype(np.int8)
             clusters = classify(system, per_start, self.settings)
             timing = {"compile_s": self._compile_s,
