@@ -41,7 +41,9 @@ def _parser() -> argparse.ArgumentParser:
                         "least_squares and vmapped optimistix on the same starts; needs "
                         "eqscan[bench]), continuation, "
                         "bifurcation (opt-in: generic diagram and fold curve), "
-                        "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy)")
+                        "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy), "
+                        "cases (opt-in: many multistart cases in one pool vs one by one, "
+                        "and the rate at 1e5 starts)")
     p.add_argument("--scan-chunk-rows", type=int, default=None,
                    help="α-rows per scan block (default: the scan's, 128; a GPU wants ~1000)")
     p.add_argument("--pool-size", type=int, default=None,
@@ -97,6 +99,9 @@ def run(args) -> dict:
     if "bifurcation" in sections:
         from eqscan.bench import bifurcation_bench
         res["bifurcation"] = bifurcation_bench.run(quick=args.quick, log=_log)
+    if "cases" in sections:
+        from eqscan.bench import cases_bench
+        res["cases"] = cases_bench.run(aero, aircraft, quick=args.quick, log=_log)
     if "f16_bifurcation" in sections:
         from eqscan.bench import f16_bifurcation_bench
         res["f16_bifurcation"] = f16_bifurcation_bench.run(aero, quick=args.quick, log=_log)
