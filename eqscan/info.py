@@ -95,14 +95,35 @@ def _multistart(h5_path) -> list[str]:
             out += [f"\n## multistart {parent if parent != '/' else ''}".rstrip(),
                     f"T = {a['thrust_N'] / 1e3:.2f} kN, u = ({a['da_deg']:g}, {a['de_deg']:g}, "
                     f"{a['dr_deg']:g}) deg, {a['n_starts']} starts: {a['status_counts']}",
+                    *_completeness(f, parent),
                     "cluster  basin   V (m/s)  alpha_deg  beta_deg  symmetric  n_unst  branch"]
             for k in range(len(c["count"])):
                 out.append(f"{k:7d} {c['count'][k]:6d} {c['V_mps'][k]:9.2f} "
                            f"{np.rad2deg(c['alpha_rad'][k]):10.3f} "
                            f"{np.rad2deg(c['beta_rad'][k]):9.3f} "
                            f"{int(c['symmetric'][k]):10d} {c['n_unstable'][k]:7d}  "
-                           f"{branch[k] or '-'}")
+                           f"{branch[k] or '-'}"
+                           + ("  (found by deflation)" if c.get("found_by", [0] * (k + 1))[k]
+                              else ""))
     return out
+
+
+def _completeness(f, parent: str) -> list[str]:
+    """The completeness report of one multistart (docs/multistart.md), when the file has it."""
+    from eqscan.io.completeness_file import read_completeness
+    r = read_completeness(f, parent)
+    if r is None:
+        return []
+    added = ", ".join(f"{k[6:]} {v}" for k, v in r.items()
+                      if k.startswith("added_") and k != "added_total") or "none"
+    return [f"completeness: {r['n_converged']} converged, {r['local_minimum_of_residual']} "
+            f"local minima, {r['max_iterations']} max-iter, {r['diverged']} diverged; "
+            f"{r['n_clusters']} equilibria (basins {r['basin_min']}..{r['basin_max']}), "
+            f"f1 = {r['f1']}, f2 = {r['f2']}; P(next converged start finds a new one) ~ "
+            f"{r['good_turing_missing']:.3g} (Good-Turing; 95 % bound "
+            f"{r['good_turing_bound_95']:.3g}), missing equilibria ~ {r['chao1_unseen']:.3g} "
+            f"(Chao1); basins above {r['basin_fraction_95']:.2%} of the converged starts seen "
+            f"with 95 % confidence; added: {added}"]
 
 
 def _certify(h5_path) -> list[str]:

@@ -31,6 +31,7 @@ from eqscan.continuation_runs import needs_this_run, parameter_runs, preflight, 
 from eqscan.io.branches import write_branches
 from eqscan.io.multistart_file import write_multistart
 from eqscan.io.branches import read_branches
+from eqscan.multistart.augment import augment
 from eqscan.multistart.crosscheck import crosscheck
 from eqscan.multistart.run import aircraft_system, multistart_job, refiner
 from eqscan.io.scan_file import read_seeds, write_scan
@@ -206,7 +207,7 @@ def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkS
             blocks = run_chunks(f"multistart{index:04d}", job.n_blocks, job.compute_block, store,
                                 resume, prog)
             prog.close()
-            result = job.finish(blocks)
+            result = augment(job, job.finish(blocks))     # deflation, completeness
             out.append((index, result, crosscheck_case(result, branches, index, several,
                                                        aero, config, u)))
     return out

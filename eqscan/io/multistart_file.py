@@ -44,6 +44,7 @@ import numpy as np
 from eqscan._settings import settings_to_dict
 from eqscan.io.hdf5 import (atomic_h5, attach_dims, flag_meanings, make_dimension, read_group, set_attrs,
                             write_array, write_json_attr, write_mask, write_table)
+from eqscan.io.completeness_file import write_completeness, write_deflation
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.solve.status import STATUS_MEANINGS
 
@@ -80,6 +81,8 @@ def _write_clusters(g: h5py.Group, c: dict, names, units) -> None:
             "residual": (c["residual"], "1", "max |weighted residual|"),
             "residual_rhs": (c["residual_rhs"], "1", "max |eom.rhs| (10 rows, t_hat at V_ref)"),
             "spread": (c["spread"], "1", "largest scaled distance of a member")}
+    if "found_by" in c:
+        cols["found_by"] = (c["found_by"], "1", "found by: 0 multistart, 1 deflation")
     cols.update(_unknown_columns(c["x"], names, units))
     cols.update({n: (c[n], u, ln) for n, u, ln in _SI})
     t = write_table(g, "clusters", cols)
@@ -159,6 +162,12 @@ def write_multistart(root: h5py.Group, result: dict, crosscheck: dict | None = N
     _write_clusters(g, result["clusters"], x_names, x_units)
     if crosscheck is not None:
         _write_crosscheck(g, crosscheck, x_names, x_units)
+    if "completeness" in result:
+        write_completeness(g, result["completeness"])
+    if "deflation" in result:
+        d = result["deflation"]
+        write_deflation(g, d, len(result["clusters"]["count"]) - len(d["x"]),
+                        settings_to_dict(result["settings"].deflation))
     u = result["controls_deg"]
     set_attrs(g, {"eqscan_kind": "multistart", "thrust_N": result["thrust_N"],
                   "T_max_N": result["T_max_N"], "reference_speed_mps": result["reference_speed_mps"],

@@ -47,8 +47,8 @@ def chao1_unseen(counts) -> float:
     counts = np.asarray(counts, dtype=np.int64)
     f1, f2 = np.count_nonzero(counts == 1), np.count_nonzero(counts == 2)
     if f2 > 0:
-        return f1 * f1 / (2.0 * f2)
-    return f1 * (f1 - 1) / 2.0
+        return float(f1 * f1 / (2.0 * f2))
+    return float(f1 * (f1 - 1) / 2.0)
 
 
 def smallest_basin_seen(n_draws: int, miss_probability: float = 0.05) -> float:

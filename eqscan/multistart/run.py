@@ -31,6 +31,7 @@ from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft
 from eqscan.multistart import equilibrium as eq
 from eqscan.multistart.cluster import cluster_states, is_symmetric
+from eqscan.multistart.deflation import DeflationSettings
 from eqscan.multistart.starts import MultistartGrid, StartChunks, grid_starts, sobol_starts
 from eqscan.solve.batched import BatchSettings, solve_batch
 from eqscan.solve.status import Status, status_counts
@@ -61,6 +62,7 @@ class MultistartSettings:
                                    doc="symmetric: |beta|, |p_hat|, |r_hat| / X_SCALE <= this")
     unstable_tol: float = setting(1e-9, lo=0.0, hi=1.0, unit="1/t_hat",
                                   doc="unstable eigenvalue: Re > this")
+    deflation: DeflationSettings = field(default_factory=DeflationSettings)
 
     def __post_init__(self):
         check_settings(self, "multistart.")
