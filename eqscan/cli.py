@@ -1,4 +1,4 @@
-"""Command line: ``eqscan run|scan|continue|multistart|plot|info|report|export|config|bench``
+"""Command line: ``eqscan run|scan|continue|multistart|census|plot|info|report|export|config|bench``
 (see README.md).
 
 Errors in the input (configuration, tables, existing outputs) end the program with exit
@@ -90,6 +90,44 @@ def _cmd_bifurcation(args) -> int:
         for png in plot_bifurcation(out, args.figures or out.with_name(out.stem + "_figures")):
             print(f"wrote {png}", file=sys.stderr)
     return 0
+
+
+def _cmd_census(args) -> int:
+    """``eqscan census CONFIG``: the branch census at one control setting, one file, its graph."""
+    from eqscan.census_study import run_census
+    config, _, _ = _load(args)
+    out = Path(args.output) if args.output else _default_out(args.config)
+    check_output_target(out, args.overwrite)
+    with OutputLock(out):
+        c = run_census(config, out, overwrite=args.overwrite, multistart_file=args.multistart,
+                       seeds_file=args.seeds, quiet=args.quiet)
+    print(f"wrote {out}: {len(c.x)} equilibria, {len(c.branches)} branches, "
+          f"{c.n_components} component(s), {int(c.zero_gravity.sum())} reach zero gravity",
+          file=sys.stderr)
+    if not args.no_figures:
+        from eqscan.plot.census import plot_census
+        png = plot_census(out, Path(args.figures or out.with_name(out.stem + "_figures"))
+                          / "census_graph.png")
+        print(f"wrote {png}", file=sys.stderr)
+    return 0
+
+
+def _add_census_command(sub) -> None:
+    p = sub.add_parser("census", help="branch census at one control setting: every multistart "
+                                      "equilibrium continued in thrust and C_W, connectivity")
+    p.add_argument("config")
+    p.add_argument("-o", "--output", help="result file (default out/<config>.h5)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing result file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--aerodata", help="table directory")
+    p.add_argument("--multistart", metavar="FILE.h5",
+                   help="take the equilibria from this multistart file instead of running one")
+    p.add_argument("--seeds", metavar="SCAN.h5",
+                   help="compare the zero-gravity ends with this scan's equilibria")
+    p.add_argument("--figures", help="figure folder (default <output>_figures)")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress")
+    p.set_defaults(func=_cmd_census)
 
 
 def _cmd_bench(args) -> int:
@@ -257,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--figures", help="figure folder (default <output>_figures)")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
     p.set_defaults(func=_cmd_bifurcation)
+    _add_census_command(sub)
     p = sub.add_parser("bench", help="benchmark harness (= python -m eqscan.bench)")
     p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the harness, e.g. --quick")
     p.set_defaults(func=_cmd_bench)

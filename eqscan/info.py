@@ -35,6 +35,7 @@ def summary(h5_path) -> str:
     if has_branches:
         lines += _branches(h5_path)
     lines += _multistart(h5_path)
+    lines += _census(h5_path)
     lines += _certify(h5_path)
     return "\n".join(lines)
 
@@ -124,6 +125,25 @@ def _completeness(f, parent: str) -> list[str]:
             f"{r['good_turing_bound_95']:.3g}), missing equilibria ~ {r['chao1_unseen']:.3g} "
             f"(Chao1); basins above {r['basin_fraction_95']:.2%} of the converged starts seen "
             f"with 95 % confidence; added: {added}"]
+
+
+def _census(h5_path) -> list[str]:
+    """The branch census: equilibria by component, zero-gravity reach, edges with folds."""
+    from eqscan.io.census_file import read_census
+    with h5py.File(h5_path, "r") as f:
+        if "census" not in f:
+            return []
+    c = read_census(h5_path)
+    e, a = c["equilibria"], c["attrs"]
+    out = [f"\n## branch census at T* = {a['value_star'] / 1e3:.2f} kN: {a['n_equilibria']} "
+           f"equilibria, {a['n_components']} component(s), {a['n_branches']} branches",
+           "equilibrium  component  zero_gravity  zero_seed"]
+    out += [f"{k:11d} {e['component'][k]:10d} {int(e['zero_gravity'][k]):13d} "
+            f"{e['zero_seed'][k]:10d}" for k in range(len(e["component"]))]
+    edges = c["edges"]
+    out += [f"  m{edges['a'][i]} -> m{edges['b'][i]} along {edges['parameter'][i]}: "
+            f"{edges['folds'][i] or 'no fold'}" for i in range(len(edges["a"]))]
+    return out
 
 
 def _certify(h5_path) -> list[str]:

@@ -85,3 +85,55 @@ def test_census_file_round_trip_xarray_and_graph(census, tmp_path):
     assert ds["a"].dims == ("row",) and ds.sizes["row"] == 2
     png = plot_census(path, tmp_path / "census.png")
     assert png.stat().st_size > 5000
+    from eqscan.info import _census
+    text = "\n".join(_census(path))
+    assert "2 component(s)" in text and "m0 -> m1 along lam: fold at 1" in text
+
+
+# ------------------------------------------------------------------ the F-16 (slow)
+SMALL_TOML = """
+stages = ["multistart"]
+[multistart]
+chunk_size = 200
+[multistart.grid]
+v_range_ft_s = [180.0, 330.0]
+v_count = 2
+alpha_range_deg = [20.0, 50.0]
+alpha_count = 3
+beta_range_deg = [-15.0, 15.0]
+beta_count = 2
+omega_range_rad_s = [0.0, 0.8]
+omega_count = 2
+theta_range_deg = [-50.0, 15.0]
+theta_count = 2
+phi_range_deg = [-150.0, 90.0]
+phi_count = 5
+"""
+
+
+@pytest.mark.slow
+def test_f16_census_every_equilibrium_on_its_own_branches_and_edges_both_ways(tmp_path, capsys):
+    from eqscan.cli import main
+    from eqscan.info import summary
+    cfg = tmp_path / "census.toml"
+    cfg.write_text(SMALL_TOML)
+    out = tmp_path / "census.h5"
+    assert main(["census", str(cfg), "-o", str(out), "-q"]) == 0
+    c = read_census(out)
+    cr, br, eqs = c["crossings"], c["branches"], c["equilibria"]
+    k = len(eqs["component"])
+    assert k >= 2 and len(br["label"]) == 2 * k
+    for i in range(2 * k):      # each branch crosses T* at its own, refined, equilibrium
+        home = (cr["branch"] == i) & (cr["equilibrium"] == br["equilibrium"][i])
+        assert home.any() and np.all(cr["refined"][home]) and np.all(cr["distance"][home] <= 1e-4)
+    matched = cr["equilibrium"] >= 0
+    assert np.all(cr["distance"][matched] <= c["attrs"]["tol"])
+    e = c["edges"]
+    pairs = {(int(a), int(b), str(p)) for a, b, p in zip(e["a"], e["b"], e["parameter"])}
+    assert all((b, a, p) in pairs for a, b, p in pairs)       # one curve, seen from both ends
+    for a, b, _ in pairs:
+        assert eqs["component"][a] == eqs["component"][b]
+    zg = br["equilibrium"][br["zero_gravity"].astype(bool)]
+    assert np.all(eqs["zero_gravity"][zg] == 1)
+    assert "branch census at T* = 17.79 kN" in summary(out)
+    assert (tmp_path / "census_figures" / "census_graph.png").stat().st_size > 5000

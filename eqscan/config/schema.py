@@ -14,6 +14,7 @@ import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.continuation.aircraft_bifurcation import AircraftBifurcationSettings
+from eqscan.continuation.census import CensusSettings
 from eqscan.continuation.equilibrium import EquilibriumContinuationSettings
 from eqscan.model.aircraft import Aircraft
 from eqscan.multistart.run import MultistartSettings
@@ -76,6 +77,7 @@ class StudyConfig:
     multistart: MultistartSettings = dataclasses.field(default_factory=MultistartSettings)
     bifurcation: AircraftBifurcationSettings = dataclasses.field(
         default_factory=AircraftBifurcationSettings)
+    census: CensusSettings = dataclasses.field(default_factory=CensusSettings)
 
     def __post_init__(self):
         check_settings(self)

@@ -18,7 +18,9 @@ Rules:
   ≤ ``tol`` (distance: the multistart's, Chebyshev in X / X_SCALE, angles wrapped);
 * **edges**: a branch started at equilibrium a that crosses at equilibrium b ≠ a joins them;
   the folds of the branch between the two crossings (by position i + w along the branch;
-  a fold between points i and i+1 sits at i + 1/2) label the edge;
+  a fold between points i and i+1 sits at i + 1/2) label the edge: ``thrust_fold`` where
+  the curve turns in T (only these separate two equilibria at the same T*), ``C_W_fold``
+  or ``V_e_mps_fold`` where it turns in the speed;
 * **components**: equilibria joined by edges (union–find); a component that holds a
   branch ending at C_W = 0 *reaches zero gravity*: the paper's method (C_W continuation
   from the zero-gravity scan) can find its equilibria, the others it cannot.
@@ -32,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eqscan._settings import check_settings, setting
+from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.continuation.equilibrium import EquilibriumContinuationSettings, continue_from
 from eqscan.continuation.f16_starts import start_from_cluster
 from eqscan.multistart import equilibrium as eq
@@ -49,6 +51,9 @@ class CensusSettings:
                                    doc="the second continuation parameter (thrust is the first)")
     thrust_min_frac: float = setting(0.0, lo=-1.0, hi=2.0, doc="thrust branches: lowest T / T_max")
     thrust_max_frac: float = setting(1.0, lo=-1.0, hi=2.0, doc="thrust branches: highest T / T_max")
+    V_min_mps: float = setting(30.0, lo=1.0, unit="m/s",
+                               doc="lowest speed of the C_W / V_e branches (their bound)")
+    V_max_mps: float = setting(300.0, lo=1.0, unit="m/s", doc="V_e branches: highest speed")
     match_tol: float = setting(TOL_REFINED, lo=1e-12, hi=1.0,
                                doc="a refined crossing is an equilibrium within this distance")
     max_steps: int = setting(300, lo=1, hi=100_000, doc="most steps of each branch, each way")
@@ -56,6 +61,12 @@ class CensusSettings:
 
     def __post_init__(self):
         check_settings(self, "census.")
+        if not self.thrust_min_frac < self.thrust_max_frac:
+            raise ConfigError(f"census.thrust_min_frac = {self.thrust_min_frac!r}: must be "
+                              f"below thrust_max_frac = {self.thrust_max_frac!r}")
+        if not self.V_min_mps < self.V_max_mps:
+            raise ConfigError(f"census.V_min_mps = {self.V_min_mps!r}: must be below "
+                              f"V_max_mps = {self.V_max_mps!r}")
 
 
 @dataclass(frozen=True)
@@ -213,18 +224,26 @@ def _x8(state, V_e, V_ref: float) -> np.ndarray:
 
 
 def _fold_list(b) -> tuple:
-    return tuple((p.kind, p.index + 0.5, float(p.T_N), float(p.V_e_mps)) for p in b.special
+    """Folds named by what turns: ``thrust_fold`` (the curve turns in T: a core fold of a
+    thrust branch, or a real eigenvalue through 0 on a C_W/V_e branch) or
+    ``<parameter>_fold`` (a core fold of a C_W/V_e branch)."""
+    kind = lambda p: ("thrust_fold" if p.kind == "thrust_fold" or b.parameter == "thrust_N"
+                      else f"{b.parameter}_fold")
+    return tuple((kind(p), p.index + 0.5, float(p.T_N), float(p.V_e_mps)) for p in b.special
                  if p.kind in FOLD_KINDS)
 
 
 def _run_settings(base: EquilibriumContinuationSettings, s: CensusSettings, parameter: str,
-                  T_max_N: float) -> EquilibriumContinuationSettings:
+                  aircraft) -> EquilibriumContinuationSettings:
     arc = dataclasses.replace(base.arclength, max_steps=s.max_steps, ds_max=s.ds_max,
                               ds=min(base.arclength.ds, s.ds_max), direction=1)
-    lo, hi = ((s.thrust_min_frac * T_max_N, s.thrust_max_frac * T_max_N)
-              if parameter == "thrust_N" else (0.0, None) if parameter == "C_W" else (None, None))
+    T_max_N = aircraft.T_max_N
+    lo, hi = {"thrust_N": (s.thrust_min_frac * T_max_N, s.thrust_max_frac * T_max_N),
+              "C_W": (0.0, float(aircraft.CW_from_speed(s.V_min_mps))),
+              "V_e_mps": (s.V_min_mps, s.V_max_mps)}[parameter]
     return dataclasses.replace(base, parameter=parameter, param_min=lo, param_max=hi,
                                hold="speed", both_directions=True, stop_on_leaving=False,
+                               V_min_mps=s.V_min_mps, V_max_mps=max(s.V_max_mps, s.V_min_mps + 1),
                                start="multistart", runs=(), arclength=arc)
 
 
@@ -254,10 +273,9 @@ def aircraft_census(problem, x8, V_ref: float, u_deg, thrust_N: float, settings:
     multistart's distance (``refine``: :func:`eqscan.multistart.run.refiner`), C_W = 0
     ends compared with the scan's seeds y7 (S, 7) when given."""
     x8 = np.asarray(x8, float).reshape(-1, 8)
-    T_max = problem.aircraft.T_max_N
     branches = []
     for parameter in ("thrust_N", settings.speed_parameter):
-        run = _run_settings(base, settings, parameter, T_max)
+        run = _run_settings(base, settings, parameter, problem.aircraft)
         for k in range(len(x8)):
             branches.append(census_branch(problem, x8[k], k, V_ref, u_deg, parameter, run))
             if progress is not None:

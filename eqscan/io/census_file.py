@@ -52,7 +52,7 @@ def _fold_rows(census, value_units: str) -> dict:
     rows = [(i, *f) for i, b in enumerate(census.branches) for f in b.folds]
     col = lambda j, dt: np.array([r[j] for r in rows], dtype=dt)
     return {"branch": (col(0, np.int64), "1", "branch row"),
-            "kind": (col(1, object), "1", "fold (in the branch's parameter) or thrust_fold"),
+            "kind": (col(1, object), "1", "thrust_fold, C_W_fold or V_e_mps_fold (what turns)"),
             "position": (col(2, float), "1", "i + 1/2: between points i and i + 1"),
             "value": (col(3, float), value_units, "census value at the fold"),
             "V_e_mps": (col(4, float), "m/s", "speed at the fold")}

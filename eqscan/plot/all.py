@@ -22,6 +22,7 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         has_fields = "scan" in f and "sigma_q" in f["scan"]
         has_branches = "continuation/branches" in f and len(f["continuation/branches"]) > 0
         multistart_parents = multistart_groups(f)
+        has_census = "census" in f
     if has_fields:
         for k in range(n_controls):
             suffix = "" if n_controls == 1 else f"_case{k:03d}"
@@ -38,6 +39,9 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         suffix = "" if parent == "/" else "_" + parent.rsplit("/", 1)[-1]
         written.append(plot_multistart(h5_path, out_dir / f"fig3_multistart{suffix}.png",
                                        parent=parent))
+    if has_census:
+        from eqscan.plot.census import plot_census
+        written.append(plot_census(h5_path, out_dir / "census_graph.png"))
     return written
 
 
