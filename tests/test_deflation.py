@@ -138,3 +138,40 @@ def test_every_class_seen_many_times_means_nothing_missing(deflated, plain):
     assert rep["basin_fraction_95"] == pytest.approx(smallest_basin_seen(rep["n_converged"]))
     assert (1 - rep["basin_fraction_95"]) ** rep["n_converged"] == pytest.approx(0.05)
     assert chao1_unseen([1, 1, 1, 5]) == 3.0 and chao1_unseen([1, 1, 2, 2]) == 1.0
+
+
+def test_the_stage_adds_deflated_clusters_flagged_and_writes_the_report(tmp_path):
+    import dataclasses
+
+    import h5py
+    import xarray as xr
+
+    from eqscan.io.completeness_file import read_completeness
+    from eqscan.io.multistart_file import read_multistart, write_multistart
+    from eqscan.multistart.augment import augment
+    from eqscan.multistart.run import MultistartJob
+    s = dataclasses.replace(SETTINGS, deflation=DeflationSettings(enabled=True))
+    job = MultistartJob(_system(), STARTS, s)
+    out = augment(job, job.run())
+    c = out["clusters"]
+    assert c["found_by"].tolist() == [0, 1] and c["count"][1] == 0
+    assert np.allclose(c["x"], ROOTS, atol=1e-10) and c["representative"][1] == -1
+    rep = out["completeness"]
+    assert rep["added_deflation"] == 1 and rep["n_clusters"] == 1
+    out.update(controls_deg=np.zeros(3), thrust_N=0.0, T_max_N=1.0, reference_speed_mps=1.0,
+               settings=s)
+    c.update(stable=np.ones(2, bool), n_unstable=np.zeros(2, np.int64),
+             residual_rhs=c["residual"], eig=np.zeros((2, 1), complex),
+             eig_per_s=np.zeros((2, 1), complex),
+             **{k: np.zeros(2) for k in ("V_mps", "p_radps", "q_radps", "r_radps")})
+    path = tmp_path / "ms.h5"
+    with h5py.File(path, "w") as f:
+        write_multistart(f, out)
+    with h5py.File(path, "r") as f:
+        back = read_completeness(f)
+        assert back["added_deflation"] == 1 and back["basins"].tolist() == [rep["basins"][0]]
+        assert f["multistart/deflation"].attrs["n_new"] == 1
+    assert read_multistart(path)["clusters"]["found_by"].tolist() == [0, 1]
+    ds = xr.open_dataset(path, group="multistart/deflation/restarts", engine="h5netcdf")
+    assert ds.sizes["row"] == out["deflation"]["n_restarts"]
+    assert sorted(set(ds["found"].values.tolist())) == [-1, 1]
