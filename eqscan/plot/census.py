@@ -31,7 +31,7 @@ def _edge_label(folds: str, scale_kN: bool) -> str:
         return "no fold"
     parts = [p.split(" at ") for p in folds.split("; ")]
     fmt = (lambda v: f"{float(v) / 1e3:.1f} kN") if scale_kN else (lambda v: f"{float(v):.3g}")
-    return ", ".join(f"{k} {fmt(v)}" for k, v in parts)
+    return "\n".join(f"{k} {fmt(v)}" for k, v in parts)
 
 
 def plot_census(h5_path, out_png, *, dpi: int = 120):
