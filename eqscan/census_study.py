@@ -66,13 +66,13 @@ def run_census(config, out_path: str | Path, *, overwrite: bool = False,
     for path, kind in ((multistart_file, "multistart"), (seeds_file, "scan")):
         if path is not None:
             check_result_file(path, kind)
+    u = _controls(config) if multistart_file is None else None
     tables, aero = load_aero(config.aero)
     ms, result = config.multistart, None
     if multistart_file is not None:
         x8, V_ref, u, frac = _from_file(multistart_file)
         ms = dataclasses.replace(ms, thrust_fraction=frac, reference_speed_mps=V_ref)
     else:
-        u = _controls(config)
         job = multistart_job(aero, config.aircraft, u, ms)
         prog = Progress(job.n_blocks, "multistart", quiet=quiet, unit="chunks")
         result = augment(job, job.run(prog))

@@ -137,3 +137,15 @@ def test_f16_census_every_equilibrium_on_its_own_branches_and_edges_both_ways(tm
     assert np.all(eqs["zero_gravity"][zg] == 1)
     assert "branch census at T* = 17.79 kN" in summary(out)
     assert (tmp_path / "census_figures" / "census_graph.png").stat().st_size > 5000
+
+
+def test_census_command_rejects_bad_input_before_any_work(tmp_path, capsys):
+    from eqscan.cli import main
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[controls]\nde_deg = [-5.0, 0.0]\n")
+    assert main(["census", str(cfg), "-o", str(tmp_path / "o.h5")]) == 2
+    assert "controls: the census is at one control setting" in capsys.readouterr().err
+    not_ms = tmp_path / "x.h5"
+    not_ms.write_text("no")
+    assert main(["census", str(cfg), "--multistart", str(not_ms), "-o", str(tmp_path / "o.h5")]) == 2
+    assert "not an HDF5 file" in capsys.readouterr().err
