@@ -123,19 +123,13 @@ def deflated_system(system, roots, *, power: float = 2.0, shift: float = 1.0):
     return dataclasses.replace(system, residual=g, args=args)
 
 
-def _wrapped(system, d: np.ndarray) -> np.ndarray:
-    d = np.array(d, dtype=float)
-    for j in system.periodic:
-        d[..., j] = np.pi - np.mod(np.pi - d[..., j], 2.0 * np.pi)
-    return d
-
-
 def _distance_to(system, x, known) -> np.ndarray:
     """Chebyshev distance in X / x_scale (periodic wrapped) of each row of x to ``known``."""
+    from eqscan.multistart.run import _wrapped_distance   # run imports this module's settings
     if len(known) == 0:
         return np.full(len(x), np.inf)
-    d = _wrapped(system, np.asarray(x)[:, None, :] - np.asarray(known)[None, :, :])
-    return np.max(np.abs(d / system.x_scale), axis=-1).min(axis=1)
+    return _wrapped_distance(system, np.asarray(x)[:, None, :],
+                             np.asarray(known)[None, :, :]).min(axis=1)
 
 
 def _solve(system, x0, solve: BatchSettings):
@@ -160,18 +154,10 @@ def _new_roots(system, x_polished, known, cluster_tol):
     labels = np.full(len(x), -1, np.int64)
     if not fresh.size:
         return labels, np.zeros(0, np.int64)
-    raw, _, _ = cluster_states(*_embedded(system, x[fresh]), cluster_tol)
+    from eqscan.multistart.run import _cluster_coords     # the multistart's own embedding
+    raw, _, _ = cluster_states(*_cluster_coords(system, x[fresh]), cluster_tol)
     labels[fresh] = raw
     return labels, np.array([fresh[np.flatnonzero(raw == k)[0]] for k in range(raw.max() + 1)])
-
-
-def _embedded(system, x):
-    """(sin, cos) of periodic unknowns, as the multistart clusters (same tolerance)."""
-    keep = [j for j in range(x.shape[1]) if j not in system.periodic]
-    cols = [x[:, keep]] + [f(x[:, [j]]) for j in system.periodic for f in (np.sin, np.cos)]
-    scale = np.concatenate([system.x_scale[keep]] + [system.x_scale[[j, j]]
-                                                      for j in system.periodic])
-    return np.concatenate(cols, axis=1), scale
 
 
 def _one_round(system, x0, known, settings, solve, cluster_tol):
