@@ -74,13 +74,13 @@ def test_deflation_never_returns_a_known_root(plain):
 
 def test_deflated_residual_is_the_factor_times_f_with_periodic_chords():
     roots = np.array([[1.0], [2.5]])
-    x = np.array([[0.3], [1.7], [2.5 + 2 * np.pi + 0.1]])
+    x = np.array([[0.0], [0.3], [1.7], [2.5 + 2 * np.pi + 0.1]])     # 0: where padding sat
     for periodic in ((), (0,)):
         g = deflated_system(_system(periodic), roots, power=3.0, shift=0.5)
         got = np.array([float(g.residual(jnp.asarray(xi), *g.args)[0]) for xi in x])
         f = np.array([float(_f(jnp.asarray(xi), DELTA)[0]) for xi in x])
         M = deflation_factor(x, roots, np.ones(1), periodic, power=3.0, shift=0.5)
-        assert np.allclose(got, M * f, rtol=1e-12)
+        assert np.all(np.isfinite(got)) and np.allclose(got, M * f, rtol=1e-12)
         d = np.abs(x - roots.T) if not periodic else np.abs(2 * np.sin((x - roots.T) / 2))
         assert np.allclose(M, np.prod(d ** -3.0 + 0.5, axis=1), rtol=1e-12)
     # periodic: the image 2π away is deflated like the root itself

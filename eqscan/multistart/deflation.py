@@ -44,6 +44,7 @@ from eqscan.solve.batched import BatchSettings, solve_batch
 from eqscan.solve.status import Status
 
 _MIN_CAPACITY = 8
+_FAR = 1e20     # padding root: d^-p underflows to ~0 (never inf or NaN, whatever x is)
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,7 @@ def deflated_system(system, roots, *, power: float = 2.0, shift: float = 1.0):
     """
     roots = np.asarray(roots, dtype=float).reshape(-1, len(system.x_scale))
     cap = _capacity(len(roots))
-    padded = np.zeros((cap, roots.shape[1]))
+    padded = np.full((cap, roots.shape[1]), _FAR)    # unused slots: factor exactly 1, finite
     padded[:len(roots)] = roots
     weights = (np.arange(cap) < len(roots)).astype(float)
     g = _deflated_residual(system.residual, tuple(system.periodic))
