@@ -31,7 +31,7 @@ from eqscan.continuation_runs import needs_this_run, parameter_runs, preflight, 
 from eqscan.io.branches import write_branches
 from eqscan.io.multistart_file import write_multistart
 from eqscan.io.branches import read_branches
-from eqscan.multistart.augment import augment
+from eqscan.multistart.augment import augment, note_continuation
 from eqscan.multistart.crosscheck import crosscheck
 from eqscan.multistart.run import aircraft_system, multistart_job, refiner
 from eqscan.io.scan_file import read_seeds, write_scan
@@ -208,8 +208,9 @@ def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkS
                                 resume, prog)
             prog.close()
             result = augment(job, job.finish(blocks))     # deflation, completeness
-            out.append((index, result, crosscheck_case(result, branches, index, several,
-                                                       aero, config, u)))
+            check = crosscheck_case(result, branches, index, several, aero, config, u)
+            out.append((index, note_continuation(result, check, job.system,
+                                                 config.multistart.cluster_tol), check))
     return out
 
 

@@ -148,7 +148,7 @@ def test_the_stage_adds_deflated_clusters_flagged_and_writes_the_report(tmp_path
 
     from eqscan.io.completeness_file import read_completeness
     from eqscan.io.multistart_file import read_multistart, write_multistart
-    from eqscan.multistart.augment import augment
+    from eqscan.multistart.augment import augment, note_continuation
     from eqscan.multistart.run import MultistartJob
     s = dataclasses.replace(SETTINGS, deflation=DeflationSettings(enabled=True))
     job = MultistartJob(_system(), STARTS, s)
@@ -158,6 +158,12 @@ def test_the_stage_adds_deflated_clusters_flagged_and_writes_the_report(tmp_path
     assert np.allclose(c["x"], ROOTS, atol=1e-10) and c["representative"][1] == -1
     rep = out["completeness"]
     assert rep["added_deflation"] == 1 and rep["n_clusters"] == 1
+    # two refined branch points the clusters missed (the same state) and one found: one added
+    check = {"branch_points": {"x": np.array([[2.5], [2.5 + 1e-9], [1.0]]),
+                               "refined": np.array([True, True, True]),
+                               "found": np.array([False, False, True])}}
+    note_continuation(out, check, job.system, s.cluster_tol)
+    assert rep["added_continuation"] == 1 and rep["added_total"] == 2
     out.update(controls_deg=np.zeros(3), thrust_N=0.0, T_max_N=1.0, reference_speed_mps=1.0,
                settings=s)
     c.update(stable=np.ones(2, bool), n_unstable=np.zeros(2, np.int64),

@@ -16,9 +16,10 @@ import time
 
 import numpy as np
 
-from eqscan.multistart.cluster import is_symmetric
+from eqscan.multistart.cluster import cluster_states, is_symmetric
 from eqscan.multistart.completeness import completeness_report
 from eqscan.multistart.deflation import deflation_restarts
+from eqscan.multistart.run import _cluster_coords
 
 FOUND_BY = {0: "multistart", 1: "deflation"}
 
@@ -57,4 +58,21 @@ def augment(job, result: dict) -> dict:
         result["timing"]["deflation_s"] = time.perf_counter() - t0
         added["deflation"] = len(d["x"])
     result["completeness"] = completeness_report(result["per_start"], result["clusters"], added)
+    return result
+
+
+def note_continuation(result: dict, check: dict | None, system, cluster_tol: float) -> dict:
+    """Count in ``result["completeness"]`` the equilibria that the continuation's branches
+    hold at this thrust and the multistart (with deflation) missed: the cross-check's
+    branch points that the solver refined and no cluster matched, distinct within
+    ``cluster_tol`` (``added_continuation``). Returns ``result``."""
+    if check is None or "completeness" not in result:
+        return result
+    p = check["branch_points"]
+    missed = np.asarray(p["x"])[np.asarray(p["refined"], bool) & ~np.asarray(p["found"], bool)]
+    n = len(cluster_states(*_cluster_coords(system, missed), cluster_tol)[2]) if len(missed) else 0
+    rep = result["completeness"]
+    rep["added_continuation"] = int(n)
+    rep["added_total"] = int(sum(v for k, v in rep.items()
+                                 if k.startswith("added_") and k != "added_total"))
     return result
