@@ -6,10 +6,9 @@ With known roots r_1 … r_R of f, the *deflated* residual is
 
     g(X) = M(X) f(X),   M(X) = ∏_i ( 1 / ‖X − r_i‖^p + σ ),
 
-(their Eq. 2.5, "shifted deflation", power p, shift σ). Every root of g is a root of f other
-than the r_i: near r_i, f = O(‖X − r_i‖) while M ~ ‖X − r_i‖^(−p), so |g| ≥ c ‖X − r_i‖^(1−p)
-stays away from zero for p > 1 (p = 2 here by default; their Theorem 2.4 needs a simple
-root). The shift σ > 0 keeps M → σ^R (not 0) far from every r_i, so g does not get a
+(their shifted deflation operator, power p, shift σ). Every root of g is a root of f other
+than the r_i: near a simple root r_i, |f| ≥ c ‖X − r_i‖ while M ~ ‖X − r_i‖^(−p), so
+|g| ≥ c ‖X − r_i‖^(1−p) stays away from zero for p ≥ 1 (p = 2 by default). The shift σ > 0 keeps M → σ^R (not 0) far from every r_i, so g does not get a
 spurious "root at infinity". Distances are taken in scaled unknowns z = X / x_scale; a
 2π-periodic unknown enters through the chord 2 sin(ΔX/2) (smooth, ≈ ΔX near 0, and the
 same for ΔX and ΔX + 2π), so a root is deflated in every one of its periodic images.
