@@ -32,7 +32,8 @@ from eqscan.io.scan_file import read_equilibria
 from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft
 from eqscan.model.tables import TableSet
-from eqscan.multistart.run import MultistartSettings, run_multistart
+from eqscan.multistart.augment import augment, note_continuation
+from eqscan.multistart.run import MultistartSettings, multistart_job
 from eqscan.results import Branches, Multistart, ScanEquilibria, _open_xarray
 from eqscan.scan.driver import ScanSettings
 from eqscan.scan.driver import scan as _scan
@@ -106,15 +107,17 @@ def multistart_equilibria(model: Model, controls_deg=None, settings: MultistartS
                branches: Branches | None = None) -> Multistart:
     """The 6-D multistart of the complete model at one control vector (default: the
     config's first) and T = thrust_fraction · T_max, with ``settings`` (default: the
-    config's ``[multistart]``); cross-checked against ``branches`` when given."""
+    config's ``[multistart]``, deflation included when enabled); cross-checked against
+    ``branches`` when given; ``result["completeness"]`` is the completeness report."""
     settings = model.config.multistart if settings is None else settings
     u = model.config.controls.vectors()[0] if controls_deg is None else controls_deg
     u = np.asarray(u, dtype=float).reshape(3)
-    result = run_multistart(model.aero, model.aircraft, u, settings)
+    job = multistart_job(model.aero, model.aircraft, u, settings)
+    result = augment(job, job.run())          # deflation when enabled, completeness
     config = dataclasses.replace(model.config, multistart=settings)
     check = crosscheck_case(result, None if branches is None else list(branches), 0, False,
                             model.aero, config, u)
-    return Multistart(result, check)
+    return Multistart(note_continuation(result, check, job.system, settings.cluster_tol), check)
 
 
 def save_results(path: str | os.PathLike, model: Model, *results, overwrite: bool = False
