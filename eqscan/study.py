@@ -31,6 +31,7 @@ from eqscan.continuation_runs import needs_this_run, parameter_runs, preflight, 
 from eqscan.io.branches import write_branches
 from eqscan.io.multistart_file import write_multistart
 from eqscan.io.branches import read_branches
+from eqscan.multistart.augment import augment, note_continuation
 from eqscan.multistart.crosscheck import crosscheck
 from eqscan.multistart.run import aircraft_system, refiner
 from eqscan.multistart_stage import multistart_groups, stacked_dims
@@ -206,10 +207,12 @@ def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkS
         blocks = run_chunks(f"multistart{g:04d}", job.n_blocks, job.compute_block, store,
                             resume, prog)
         prog.close()
-        for index, config, u, result in zip(group.indices, group.configs, group.controls,
-                                            job.finish(blocks)):
-            out.append((index, result, crosscheck_case(result, branches, index, several,
-                                                       group.aero, config, u)))
+        for j, (index, config, u, result) in enumerate(zip(
+                group.indices, group.configs, group.controls, job.finish(blocks))):
+            result = augment(job.job, result, j)          # deflation, completeness
+            check = crosscheck_case(result, branches, index, several, group.aero, config, u)
+            out.append((index, note_continuation(result, check, job.job.systems[j],
+                                                 config.multistart.cluster_tol), check))
     return sorted(out, key=lambda t: t[0])
 
 
