@@ -246,7 +246,6 @@ def _tables_stage(prob: F16Problem, lo, hi):
     return coefficients_on_boxes(prob, *_variables(lo, hi), lo, hi)
 
 
-@jax.jit
 def _reduced_stage(c, inside, P: NondimParams, table_box, lo, hi, label) -> Enclosure:
     alpha, beta = _variables(lo, hi)
     sq, sr, delta, D, E, bounded, w_ok = _reduced(c, (alpha * _DEG, beta * _DEG), P, label)
