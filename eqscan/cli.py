@@ -1,4 +1,4 @@
-"""Command line: ``eqscan run|scan|continue|multistart|plot|info|report|export|config|bench``
+"""Command line: ``eqscan run|scan|continue|certify|multistart|plot|info|report|export|config|bench``
 (see README.md).
 
 Errors in the input (configuration, tables, existing outputs) end the program with exit
@@ -243,6 +243,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="take the seeds from this scan file instead of scanning first")
     p.set_defaults(func=lambda a: _cmd_run(
         a, stages=("continuation",) if a.seeds else ("scan", "continuation")))
+    p = _study_parser(sub, "certify", "interval proof: every zero-gravity equilibrium in "
+                                      "the domain, each unique ([certify], docs/certify.md)")
+    p.add_argument("--seeds", metavar="SCAN.h5",
+                   help="match with the equilibria of this scan file instead of scanning first")
+    p.set_defaults(func=lambda a: _cmd_run(
+        a, stages=("certify",) if a.seeds else ("scan", "certify")))
     p = _study_parser(sub, "multistart", "the 6-D multistart of the complete model")
     p.add_argument("--branches", metavar="FILE.h5",
                    help="cross-check against the continuation branches of this file")

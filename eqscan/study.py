@@ -29,6 +29,7 @@ from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
 from eqscan.continuation_runs import needs_this_run, parameter_runs, preflight, run_continuations
 from eqscan.io.branches import write_branches
+from eqscan.certify_stage import run_certify_stage, scan_equilibria, write_certify_stage
 from eqscan.io.multistart_file import write_multistart
 from eqscan.io.branches import read_branches
 from eqscan.multistart.crosscheck import crosscheck
@@ -285,7 +286,7 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
                           f"split the study into several runs")
     cases = expand_sweeps(config, list(sweeps), base_tree or {}, origin)
     check_resources(estimate([c.config for c in cases], stages), out_path.parent, limits)
-    if seeds is not None and "continuation" in stages and "scan" not in stages:
+    if seeds is not None and {"continuation", "certify"} & set(stages) and "scan" not in stages:
         check_result_file(seeds, "scan")
     if branches_file is not None and "multistart" in stages:
         check_result_file(branches_file, "branches")
@@ -337,12 +338,15 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
         late = [r for r in runs if needs_this_run(r[1], "multistart")]
         branches += run_parameter_stage(late, preflighted, cases, seed_list, branches,
                                         multistart, quiet, aero_cache)
+    certify = (run_certify_stage(cases, scan_equilibria(scan, seeds), quiet,
+                                 lambda c: _aero_for(c, aero_cache)[1])
+               if "certify" in stages else None)
     tables, _ = _aero_for(config, aero_cache)
     raise_if_signalled()
     try:
         with deferred_interrupts() as pending:
             _write_result(out_path, overwrite, pending, tables, config, stages, sweeps,
-                          scan, branches, multistart)
+                          scan, branches, multistart, certify)
     except OSError as exc:      # a full disk, a vanished directory: the chunks are kept
         raise OutputError(f"{out_path}: writing the result failed ({exc}); the finished "
                           f"chunks are kept, free space and rerun with --resume") from None
@@ -352,7 +356,7 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
 
 
 def _write_result(out_path, overwrite, pending, tables, config, stages, sweeps, scan,
-                  branches, multistart) -> None:
+                  branches, multistart, certify=None) -> None:
     """The result file, atomically; a SIGINT/SIGTERM held back by ``pending`` during the
     HDF5 writes aborts it before the rename (nothing is kept half-written)."""
     with atomic_h5(out_path, overwrite=overwrite) as f:
@@ -371,5 +375,7 @@ def _write_result(out_path, overwrite, pending, tables, config, stages, sweeps, 
         for index, result, check in multistart or ():
             parent = f if len(multistart) == 1 else f.require_group(f"cases/case{index:04d}")
             write_multistart(parent, result, check)
+        if certify is not None:
+            write_certify_stage(f, certify)
         f.flush()
         pending.raise_if_any()

@@ -37,7 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sections", default="scan,multistart,continuation",
                    help="comma-separated subset of scan, multistart, continuation, "
                         "bifurcation (opt-in: generic diagram and fold curve), "
-                        "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy)")
+                        "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy), "
+                        "certify (opt-in: the interval certificate of the paper's case)")
     return p
 
 
@@ -85,6 +86,9 @@ def run(args) -> dict:
     if "f16_bifurcation" in sections:
         from eqscan.bench import f16_bifurcation_bench
         res["f16_bifurcation"] = f16_bifurcation_bench.run(aero, quick=args.quick, log=_log)
+    if "certify" in sections:
+        from eqscan.bench import certify_bench
+        res["certify"] = certify_bench.run(aero, P, quick=args.quick, log=_log)
     memory["max_rss_mb"] = machine.max_rss_mb()
     memory["device_peak_bytes"] = machine.device_peak_bytes()
     res["memory"] = memory
@@ -148,6 +152,10 @@ def _targets(res: dict) -> list[dict]:
         c = res["continuation"]
         add("full C_W branch <= 5 s after compilation", c["min_s"], TARGETS["branch_s"],
             c["min_s"] <= TARGETS["branch_s"], "s")
+    if "certify" in res:
+        c = res["certify"]
+        add("certificate of the paper's case <= 60 s after compilation", c["warm_s"],
+            c["target_s"], c["warm_s"] <= c["target_s"], "s")
     return out
 
 
@@ -218,6 +226,12 @@ def table(res: dict) -> str:
                      f"{r['n_points']} points | {r['min_s']:.3f} s ({_fmt(r['points_per_s'])} pts/s)"
                      f" | SciPy root {sp['s']:.3f} s ({_fmt(sp['points_per_s'])} pts/s) | "
                      f"{_fmt(r['speedup_vs_scipy'])}× |")
+    if "certify" in res:
+        c, r = res["certify"], res["certify"]["result"]
+        lines.append(f"| interval certificate (compile {c['compile_s']:.1f} s; load "
+                     f"{c['load_average_start'][0]:.1f}) | {r['boxes_evaluated']:,} boxes | "
+                     f"{c['warm_s']:.1f} s: {r['n_unique']} unique, "
+                     f"{_fmt(r['undecided_area_deg2'])} deg² undecided | — | — |")
     return "\n".join(lines)
 
 

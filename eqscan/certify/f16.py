@@ -50,10 +50,14 @@ REASON_SINGULAR = 2        # D or E may vanish on the box (Eqs. 13-17 singular)
 REASON_ROOT_UNBOUNDED = 4  # L1 and −L2 ∓ √Δ may both vanish: p unbounded, exclusion only
 REASON_COS_ALPHA = 8       # |cos α| < 1e-3 on part of the box: C_T = −(…)/cos α unbounded
 REASON_OUT_OF_TABLE = 16   # part of the box lies outside the table axes (holds)
+REASON_NEAR_SINGULAR = 32  # |D| < 1 % of 2μ or |E| < 1 % of 2μ/A somewhere on the box
 REASON_MEANINGS = {REASON_DELTA_SIGN: "delta_may_change_sign",
                    REASON_SINGULAR: "singular_denominator",
                    REASON_ROOT_UNBOUNDED: "root_may_be_unbounded",
-                   REASON_COS_ALPHA: "cos_alpha_near_zero", REASON_OUT_OF_TABLE: "outside_tables"}
+                   REASON_COS_ALPHA: "cos_alpha_near_zero", REASON_OUT_OF_TABLE: "outside_tables",
+                   REASON_NEAR_SINGULAR: "near_singular_denominator"}
+#: |D|, |E| below this fraction of their scale 2μ, 2μ/A flag a box near_singular_denominator
+NEAR_SINGULAR_FRACTION = 1e-2
 _DEG = Interval(jnp.float64(np.nextafter(np.pi / 180, 0)), jnp.float64(np.nextafter(np.pi / 180, 1)))
 _COS_ALPHA_MIN_DEG = float(np.rad2deg(np.arccos(1e-3)))
 
@@ -252,6 +256,8 @@ def _reduced_stage(c, inside, P: NondimParams, table_box, lo, hi, label) -> Encl
     F = Interval(jnp.stack([sq.value.lo, sr.value.lo], -1), jnp.stack([sq.value.hi, sr.value.hi], -1))
     J = Interval(jnp.stack([sq.grad.lo, sr.grad.lo], -2), jnp.stack([sq.grad.hi, sr.grad.hi], -2))
     singular = D.value.contains_zero() | E.value.contains_zero()
+    near = ((_magnitude_lo(D.value) < NEAR_SINGULAR_FRACTION * 2 * P.mu)
+            | (_magnitude_lo(E.value) < NEAR_SINGULAR_FRACTION * 2 * P.mu / P.A))
     empty = (delta.value.hi < 0) & inside
     finite = jnp.all(jnp.isfinite(J.lo) & jnp.isfinite(J.hi), axis=(-2, -1))
     smooth = inside & (delta.value.lo > 0) & ~singular & bounded & finite & jnp.all(
@@ -259,6 +265,7 @@ def _reduced_stage(c, inside, P: NondimParams, table_box, lo, hi, label) -> Encl
     tb = table_box
     reason = (jnp.where(delta.value.contains_zero(), REASON_DELTA_SIGN, 0)
               | jnp.where(singular, REASON_SINGULAR, 0)
+              | jnp.where(near, REASON_NEAR_SINGULAR, 0)
               | jnp.where(~bounded, REASON_ROOT_UNBOUNDED, 0)
               | jnp.where(hi[:, 0] > _COS_ALPHA_MIN_DEG, REASON_COS_ALPHA, 0)
               | jnp.where((lo[:, 0] < tb[0]) | (hi[:, 0] > tb[1]) | (lo[:, 1] < tb[2])
@@ -267,6 +274,11 @@ def _reduced_stage(c, inside, P: NondimParams, table_box, lo, hi, label) -> Encl
     F = iv.where(((bounded | w_ok) & inside)[:, None], F,
                  Interval(jnp.full_like(F.lo, -jnp.inf), jnp.full_like(F.hi, jnp.inf)))
     return Enclosure(F, J, empty, smooth, reason.astype(jnp.int32))
+
+
+def _magnitude_lo(x: Interval):
+    """min |x| over x (0 where x ∋ 0)."""
+    return jnp.where(x.contains_zero(), 0.0, jnp.minimum(jnp.abs(x.lo), jnp.abs(x.hi)))
 
 
 def sigma_points(aero: AeroModel, P: NondimParams, u: Controls, alpha_deg, beta_deg, root):

@@ -10,8 +10,10 @@ and decides each box:
 * **Krawczyk** (where F is C¹ on X): with c = mid X, Y = mid(J(X))⁻¹,
   K(X) = c − Y F(c) + (I − Y J(X))(X − c). K ∩ X = ∅ proves X holds no zero; K ⊂ int X
   proves X holds exactly one, and it lies in K ∩ X (Krawczyk 1969, Moore 1977);
-* otherwise the box is cut in two across its wider side, down to ``min_width``; smaller boxes
-  are reported **undecided** with the function's reason bits.
+* otherwise the box is cut in two across its wider side, down to ``min_width``
+  (``min_width_flagged`` for a box whose function reports a reason bit: a formula may fail
+  there, bisecting further buys little); smaller boxes are reported **undecided** with the
+  function's reason bits.
 
 Every interval operation is outward (:mod:`eqscan.certify.interval`), so the statements
 hold for the exact F whose enclosures ``fn`` returns. The host loop (:func:`branch_and_prune`)
@@ -65,6 +67,9 @@ class PruneSettings:
 
     min_width: float = setting(1.0 / 64, lo=1e-12, doc="boxes this narrow (both sides, in "
                                "the unknowns' units) are not bisected further")
+    min_width_flagged: float = setting(1.0 / 8, lo=1e-12, doc="boxes with a reason bit "
+                                       "(a formula may fail there) are not bisected below "
+                                       "this width (the larger of the two applies)")
     max_boxes: int = setting(2_000_000, lo=1, doc="stop bisecting past this many live boxes")
     chunk: int = setting(512, lo=1, hi=1 << 20, doc="boxes per compiled call")
 
@@ -208,7 +213,9 @@ def branch_and_prune(step, data, lo, hi, label, settings: PruneSettings = PruneS
             progress(gen, lo.shape[0])
         status, reason, k_lo, k_hi = _run_chunks(step, data, lo, hi, label, settings.chunk)
         n_eval += lo.shape[0]
-        small = np.max(hi - lo, axis=1) <= settings.min_width
+        limit = np.where(reason != 0, max(settings.min_width, settings.min_width_flagged),
+                         settings.min_width)
+        small = np.max(hi - lo, axis=1) <= limit
         over = lo.shape[0] * 2 > settings.max_boxes
         split = status == _SPLIT
         status = np.where(split & (small | over), UNDECIDED, status)

@@ -16,6 +16,7 @@ import time
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.certify.cells import axis_cells
 from eqscan.certify.f16 import build_problem, sigma_enclosure
 from eqscan.certify.prune import (UNDECIDED, UNIQUE, PruneResult, PruneSettings,
@@ -25,6 +26,29 @@ from eqscan.model.aircraft import NondimParams
 from eqscan.model.eom import Controls
 
 F16_STEP = make_step(sigma_enclosure)     # jitted lazily; one compilation per table fit
+
+
+def _default_prune() -> PruneSettings:
+    """Boxes down to 0.001 deg: the Krawczyk box of equilibrium D (TP-1538 fit, u = 0) is
+    0.002 deg by 4e-5 deg (an ill-conditioned Jacobian), so 1/64 deg leaves it undecided."""
+    return PruneSettings(min_width=1e-3, chunk=1024)
+
+
+@dataclasses.dataclass(frozen=True)
+class CertifySettings:
+    """The interval certificate of the zero-gravity equilibria (``[certify]``)."""
+
+    domain_deg: tuple[float, ...] = setting(
+        (), unit="deg", doc="(α_min, α_max, β_min, β_max) of the certified domain; empty: "
+        "the scan grid's range")
+    prune: PruneSettings = dataclasses.field(default_factory=_default_prune)
+
+    def __post_init__(self):
+        check_settings(self, "certify.")
+        d = self.domain_deg
+        if d and (len(d) != 4 or not (d[0] < d[1] and d[2] < d[3])):
+            raise ConfigError(f"certify.domain_deg = {list(d)!r}: expected [] or "
+                              f"[alpha_min, alpha_max, beta_min, beta_max] with min < max")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -13,6 +13,7 @@ import itertools
 import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
+from eqscan.certify.run import CertifySettings
 from eqscan.continuation.aircraft_bifurcation import AircraftBifurcationSettings
 from eqscan.continuation.equilibrium import EquilibriumContinuationSettings
 from eqscan.model.aircraft import Aircraft
@@ -20,6 +21,7 @@ from eqscan.multistart.run import MultistartSettings
 from eqscan.scan.driver import ScanSettings
 
 STAGES = ("scan", "continuation", "multistart")
+OPTIONAL_STAGES = ("certify",)     # run only when listed (docs/certify.md)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,10 +78,11 @@ class StudyConfig:
     multistart: MultistartSettings = dataclasses.field(default_factory=MultistartSettings)
     bifurcation: AircraftBifurcationSettings = dataclasses.field(
         default_factory=AircraftBifurcationSettings)
+    certify: CertifySettings = dataclasses.field(default_factory=CertifySettings)
 
     def __post_init__(self):
         check_settings(self)
-        bad = [s for s in self.stages if s not in STAGES]
+        bad = [s for s in self.stages if s not in STAGES + OPTIONAL_STAGES]
         if bad:
             raise ConfigError(f"stages = {list(self.stages)!r}: unknown stage(s) {bad}; "
-                              f"allowed {list(STAGES)}")
+                              f"allowed {list(STAGES + OPTIONAL_STAGES)}")

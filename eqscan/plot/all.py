@@ -6,6 +6,7 @@ from pathlib import Path
 
 import h5py
 
+from eqscan.plot.certify import plot_certify
 from eqscan.plot.branches import branch_parameters, plot_fig2, plot_one_parameter
 from eqscan.plot.eigen import plot_all_branch_eigenvalues
 from eqscan.plot.multistart import plot_multistart
@@ -22,6 +23,7 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         has_fields = "scan" in f and "sigma_q" in f["scan"]
         has_branches = "continuation/branches" in f and len(f["continuation/branches"]) > 0
         multistart_parents = multistart_groups(f)
+        n_certified = int(f["certify"].attrs["n_cases"]) if "certify" in f else 0
     if has_fields:
         for k in range(n_controls):
             suffix = "" if n_controls == 1 else f"_case{k:03d}"
@@ -38,6 +40,9 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         suffix = "" if parent == "/" else "_" + parent.rsplit("/", 1)[-1]
         written.append(plot_multistart(h5_path, out_dir / f"fig3_multistart{suffix}.png",
                                        parent=parent))
+    for k in range(n_certified):
+        suffix = "" if n_certified == 1 else f"_case{k:03d}"
+        written.append(plot_certify(h5_path, out_dir / f"certify{suffix}.png", k))
     return written
 
 
