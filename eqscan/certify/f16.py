@@ -36,7 +36,7 @@ from eqscan.certify import cells as cl
 from eqscan.certify import dual as du
 from eqscan.certify import interval as iv
 from eqscan.certify.dual import Dual
-from eqscan.certify.interval import Interval, down, up
+from eqscan.certify.interval import Interval
 from eqscan.certify.prune import Enclosure
 from eqscan.model.aero import (LEF_MAX_DEG, RATE_FIELDS, AeroModel, field_weight_matrices,
                                rate_weight_matrices)
@@ -282,8 +282,8 @@ def _magnitude_lo(x: Interval):
 
 
 def sigma_points(aero: AeroModel, P: NondimParams, u: Controls, alpha_deg, beta_deg, root):
-    """Point values (σ_q, σ_r) of the scan's model, for checks of the enclosures."""
+    """Point values (σ_q, σ_r, Δ, p̂) of the scan's model, for checks of the enclosures."""
     f = reduced_at_points(aero, P, jnp.deg2rad(alpha_deg), jnp.deg2rad(beta_deg), u)
     idx = jnp.asarray(root)[None]
-    return (jnp.take_along_axis(f.sigma_q, idx, 0)[0], jnp.take_along_axis(f.sigma_r, idx, 0)[0],
-            f.delta)
+    pick = lambda x: jnp.take_along_axis(x, idx, 0)[0]
+    return pick(f.sigma_q), pick(f.sigma_r), f.delta, pick(f.p)

@@ -68,7 +68,8 @@ class ControlSettings:
 class StudyConfig:
     """Everything one ``eqscan run`` needs."""
 
-    stages: tuple[str, ...] = setting(STAGES, doc="stages to run, in order")
+    stages: tuple[str, ...] = setting(STAGES, doc="stages to run, in order; \"certify\" "
+                                      "(interval proof, docs/certify.md) only when listed")
     aero: AeroSettings = dataclasses.field(default_factory=AeroSettings)
     aircraft: Aircraft = dataclasses.field(default_factory=Aircraft)
     controls: ControlSettings = dataclasses.field(default_factory=ControlSettings)
