@@ -234,8 +234,11 @@ def _reduced(c, ab_rad, P: NondimParams, root):
 def sigma_enclosure(prob: F16Problem, lo, hi, label) -> Enclosure:
     """(σ_q, σ_r) over boxes lo, hi (N, 2) = (α, β) deg, root label (N,) 0 → p₁, 1 → p₂.
 
-    Two compiled stages (tables, then the reduced model): XLA compiles them separately
-    several times faster than as one program.
+    The table stage is one compiled program; the reduced model runs on the host as a
+    sequence of small compiled kernels, one per Dual operation (:mod:`eqscan.certify.dual`),
+    each vectorised over the boxes: as one program with a barrier per interval operation
+    it did not compile in 10 minutes, without barriers its run time explodes
+    (docs/certify.md, *Speed*).
     """
     c, inside = _tables_stage(prob, lo, hi)
     return _reduced_stage(c, inside, prob.P, prob.table_box, lo, hi, label)
@@ -251,6 +254,7 @@ def _tables_stage(prob: F16Problem, lo, hi):
 
 
 def _reduced_stage(c, inside, P: NondimParams, table_box, lo, hi, label) -> Enclosure:
+    """Eqs. (13)–(22) and the decision inputs on the host, from compiled Dual kernels."""
     alpha, beta = _variables(lo, hi)
     sq, sr, delta, D, E, bounded, w_ok = _reduced(c, (alpha * _DEG, beta * _DEG), P, label)
     F = Interval(jnp.stack([sq.value.lo, sr.value.lo], -1), jnp.stack([sq.value.hi, sr.value.hi], -1))
