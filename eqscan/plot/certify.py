@@ -1,7 +1,7 @@
 """The certificate's boxes over the α–β plane, from a result file (Agg backend, file only).
 
 One panel per root p₁, p₂: excluded boxes light (by the test that excluded them), unique
-boxes green, undecided boxes red; certified equilibria as green dots, the scan's
+boxes green, undecided boxes red (and their centres marked, since most are tiny); certified equilibria as green dots, the scan's
 equilibria (from ``/scan/equilibria`` when present) as black crosses.
 """
 
@@ -47,6 +47,10 @@ def plot_certify(h5_path, out_png, case: int = 0) -> Path:
                 ax.add_collection(PolyCollection(_rects(b, sel), facecolors=_COLOURS[name],
                                                  edgecolors="none" if sel.sum() > 2000 else "#999999",
                                                  linewidths=0.1))
+        und = here & np.isin(b["status"], [k for k, n in meanings.items() if n == "undecided"])
+        ax.plot(0.5 * (b["beta_lo_deg"][und] + b["beta_hi_deg"][und]),
+                0.5 * (b["alpha_lo_deg"][und] + b["alpha_hi_deg"][und]), "s", ms=2.5,
+                color=_COLOURS["undecided"], label="undecided (centres)")
         e = c["equilibria"]
         mine = (e["case"] == case) & (e["root"] == root)
         ax.plot(e["beta_deg"][mine], e["alpha_deg"][mine], "o", ms=7, mfc="none", mec="#0b5d0b",
