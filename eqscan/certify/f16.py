@@ -36,7 +36,7 @@ from eqscan.certify import cells as cl
 from eqscan.certify import dual as du
 from eqscan.certify import interval as iv
 from eqscan.certify.dual import Dual
-from eqscan.certify.interval import Interval, down, up
+from eqscan.certify.interval import Interval
 from eqscan.certify.prune import Enclosure
 from eqscan.model.aero import (LEF_MAX_DEG, RATE_FIELDS, AeroModel, field_weight_matrices,
                                rate_weight_matrices)
@@ -50,10 +50,14 @@ REASON_SINGULAR = 2        # D or E may vanish on the box (Eqs. 13-17 singular)
 REASON_ROOT_UNBOUNDED = 4  # L1 and −L2 ∓ √Δ may both vanish: p unbounded, exclusion only
 REASON_COS_ALPHA = 8       # |cos α| < 1e-3 on part of the box: C_T = −(…)/cos α unbounded
 REASON_OUT_OF_TABLE = 16   # part of the box lies outside the table axes (holds)
+REASON_NEAR_SINGULAR = 32  # |D| < 1 % of 2μ or |E| < 1 % of 2μ/A somewhere on the box
 REASON_MEANINGS = {REASON_DELTA_SIGN: "delta_may_change_sign",
                    REASON_SINGULAR: "singular_denominator",
                    REASON_ROOT_UNBOUNDED: "root_may_be_unbounded",
-                   REASON_COS_ALPHA: "cos_alpha_near_zero", REASON_OUT_OF_TABLE: "outside_tables"}
+                   REASON_COS_ALPHA: "cos_alpha_near_zero", REASON_OUT_OF_TABLE: "outside_tables",
+                   REASON_NEAR_SINGULAR: "near_singular_denominator"}
+#: |D|, |E| below this fraction of their scale 2μ, 2μ/A flag a box near_singular_denominator
+NEAR_SINGULAR_FRACTION = 1e-2
 _DEG = Interval(jnp.float64(np.nextafter(np.pi / 180, 0)), jnp.float64(np.nextafter(np.pi / 180, 1)))
 _COS_ALPHA_MIN_DEG = float(np.rad2deg(np.arccos(1e-3)))
 
@@ -230,8 +234,11 @@ def _reduced(c, ab_rad, P: NondimParams, root):
 def sigma_enclosure(prob: F16Problem, lo, hi, label) -> Enclosure:
     """(σ_q, σ_r) over boxes lo, hi (N, 2) = (α, β) deg, root label (N,) 0 → p₁, 1 → p₂.
 
-    Two compiled stages (tables, then the reduced model): XLA compiles them separately
-    several times faster than as one program.
+    The table stage is one compiled program; the reduced model runs on the host as a
+    sequence of small compiled kernels, one per Dual operation (:mod:`eqscan.certify.dual`),
+    each vectorised over the boxes: as one program with a barrier per interval operation
+    it did not compile in 10 minutes, without barriers its run time explodes
+    (docs/certify.md, *Speed*).
     """
     c, inside = _tables_stage(prob, lo, hi)
     return _reduced_stage(c, inside, prob.P, prob.table_box, lo, hi, label)
@@ -246,13 +253,15 @@ def _tables_stage(prob: F16Problem, lo, hi):
     return coefficients_on_boxes(prob, *_variables(lo, hi), lo, hi)
 
 
-@jax.jit
 def _reduced_stage(c, inside, P: NondimParams, table_box, lo, hi, label) -> Enclosure:
+    """Eqs. (13)–(22) and the decision inputs on the host, from compiled Dual kernels."""
     alpha, beta = _variables(lo, hi)
     sq, sr, delta, D, E, bounded, w_ok = _reduced(c, (alpha * _DEG, beta * _DEG), P, label)
     F = Interval(jnp.stack([sq.value.lo, sr.value.lo], -1), jnp.stack([sq.value.hi, sr.value.hi], -1))
     J = Interval(jnp.stack([sq.grad.lo, sr.grad.lo], -2), jnp.stack([sq.grad.hi, sr.grad.hi], -2))
     singular = D.value.contains_zero() | E.value.contains_zero()
+    near = ((_magnitude_lo(D.value) < NEAR_SINGULAR_FRACTION * 2 * P.mu)
+            | (_magnitude_lo(E.value) < NEAR_SINGULAR_FRACTION * 2 * P.mu / P.A))
     empty = (delta.value.hi < 0) & inside
     finite = jnp.all(jnp.isfinite(J.lo) & jnp.isfinite(J.hi), axis=(-2, -1))
     smooth = inside & (delta.value.lo > 0) & ~singular & bounded & finite & jnp.all(
@@ -260,6 +269,7 @@ def _reduced_stage(c, inside, P: NondimParams, table_box, lo, hi, label) -> Encl
     tb = table_box
     reason = (jnp.where(delta.value.contains_zero(), REASON_DELTA_SIGN, 0)
               | jnp.where(singular, REASON_SINGULAR, 0)
+              | jnp.where(near, REASON_NEAR_SINGULAR, 0)
               | jnp.where(~bounded, REASON_ROOT_UNBOUNDED, 0)
               | jnp.where(hi[:, 0] > _COS_ALPHA_MIN_DEG, REASON_COS_ALPHA, 0)
               | jnp.where((lo[:, 0] < tb[0]) | (hi[:, 0] > tb[1]) | (lo[:, 1] < tb[2])
@@ -270,9 +280,14 @@ def _reduced_stage(c, inside, P: NondimParams, table_box, lo, hi, label) -> Encl
     return Enclosure(F, J, empty, smooth, reason.astype(jnp.int32))
 
 
+def _magnitude_lo(x: Interval):
+    """min |x| over x (0 where x ∋ 0)."""
+    return jnp.where(x.contains_zero(), 0.0, jnp.minimum(jnp.abs(x.lo), jnp.abs(x.hi)))
+
+
 def sigma_points(aero: AeroModel, P: NondimParams, u: Controls, alpha_deg, beta_deg, root):
-    """Point values (σ_q, σ_r) of the scan's model, for checks of the enclosures."""
+    """Point values (σ_q, σ_r, Δ, p̂) of the scan's model, for checks of the enclosures."""
     f = reduced_at_points(aero, P, jnp.deg2rad(alpha_deg), jnp.deg2rad(beta_deg), u)
     idx = jnp.asarray(root)[None]
-    return (jnp.take_along_axis(f.sigma_q, idx, 0)[0], jnp.take_along_axis(f.sigma_r, idx, 0)[0],
-            f.delta)
+    pick = lambda x: jnp.take_along_axis(x, idx, 0)[0]
+    return pick(f.sigma_q), pick(f.sigma_r), f.delta, pick(f.p)

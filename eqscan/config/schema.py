@@ -13,6 +13,7 @@ import itertools
 import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
+from eqscan.certify.run import CertifySettings
 from eqscan.continuation.aircraft_bifurcation import AircraftBifurcationSettings
 from eqscan.continuation.census import CensusSettings
 from eqscan.continuation.equilibrium import EquilibriumContinuationSettings
@@ -21,6 +22,7 @@ from eqscan.multistart.run import MultistartSettings
 from eqscan.scan.driver import ScanSettings
 
 STAGES = ("scan", "continuation", "multistart")
+OPTIONAL_STAGES = ("certify",)     # run only when listed (docs/certify.md)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,7 +69,8 @@ class ControlSettings:
 class StudyConfig:
     """Everything one ``eqscan run`` needs."""
 
-    stages: tuple[str, ...] = setting(STAGES, doc="stages to run, in order")
+    stages: tuple[str, ...] = setting(STAGES, doc="stages to run, in order; \"certify\" "
+                                      "(interval proof, docs/certify.md) only when listed")
     aero: AeroSettings = dataclasses.field(default_factory=AeroSettings)
     aircraft: Aircraft = dataclasses.field(default_factory=Aircraft)
     controls: ControlSettings = dataclasses.field(default_factory=ControlSettings)
@@ -78,10 +81,11 @@ class StudyConfig:
     bifurcation: AircraftBifurcationSettings = dataclasses.field(
         default_factory=AircraftBifurcationSettings)
     census: CensusSettings = dataclasses.field(default_factory=CensusSettings)
+    certify: CertifySettings = dataclasses.field(default_factory=CertifySettings)
 
     def __post_init__(self):
         check_settings(self)
-        bad = [s for s in self.stages if s not in STAGES]
+        bad = [s for s in self.stages if s not in STAGES + OPTIONAL_STAGES]
         if bad:
             raise ConfigError(f"stages = {list(self.stages)!r}: unknown stage(s) {bad}; "
-                              f"allowed {list(STAGES)}")
+                              f"allowed {list(STAGES + OPTIONAL_STAGES)}")
