@@ -14,11 +14,12 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("aero", ("eqscan.model.aero",)),
     ("eom", ("eqscan.model",)),                      # aircraft, eom, eom_si
     ("scan/solve", ("eqscan.solve", "eqscan.scan", "eqscan.certify")),  # residuals, Newton, the α–β scan
-    ("continuation/multistart", ("eqscan.continuation", "eqscan.multistart")),
+    ("continuation/multistart", ("eqscan.continuation", "eqscan.multistart",
+                                 "eqscan.atlas")),       # the atlas core above both
     ("io", ("eqscan.io", "eqscan.results")),          # HDF5 layouts; typed results
     ("config", ("eqscan.config",)),                   # TOML onto the stages' settings
     ("plot", ("eqscan.plot",)),                       # figures from files only
-    ("app", ("eqscan.study", "eqscan.api", "eqscan.info", "eqscan.cli", "eqscan.bench",
+    ("app", ("eqscan.study", "eqscan.atlas_study", "eqscan.api", "eqscan.info", "eqscan.cli", "eqscan.bench",
              "eqscan")),                              # orchestration and the public face
 )
 

@@ -13,6 +13,7 @@ import itertools
 import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
+from eqscan.atlas.settings import AtlasSettings
 from eqscan.continuation.aircraft_bifurcation import AircraftBifurcationSettings
 from eqscan.continuation.equilibrium import EquilibriumContinuationSettings
 from eqscan.model.aircraft import Aircraft
@@ -76,6 +77,7 @@ class StudyConfig:
     multistart: MultistartSettings = dataclasses.field(default_factory=MultistartSettings)
     bifurcation: AircraftBifurcationSettings = dataclasses.field(
         default_factory=AircraftBifurcationSettings)
+    atlas: AtlasSettings = dataclasses.field(default_factory=AtlasSettings)
 
     def __post_init__(self):
         check_settings(self)

@@ -1,0 +1,432 @@
+"""The atlas core: every equilibrium at every case of a grid, multistart + neighbour tracking.
+
+The problem is seen only through an :class:`AtlasFamily` (a :class:`~eqscan.multistart.run.System`
+per case, a way to blend two cases' traced data, and a multistart), so a manufactured family
+runs through the same code as the F-16 (:mod:`eqscan.atlas.f16`).
+
+Algorithm (docs/atlas.md). Cases lie on a grid of named dimensions; two cases are
+neighbours when their indices differ by one along one dimension. A *pass*:
+
+1. a multistart at the pass's cases (:func:`eqscan.atlas.settings.multistart_cases`, then the
+   cases where a continuation failed);
+2. *rounds* until nothing is pending: for every case j and every equilibrium x of a
+   neighbour i not yet tracked to j, Newton at j's parameters from x (the batched solver,
+   one call per j). It is accepted when it converges within ``jump_tol`` (Chebyshev in
+   X / x_scale) of x and no other equilibrium of i lands on the same one of j. Otherwise x
+   is continued by pseudo-arclength (:func:`eqscan.continuation.arclength.continue_branch`)
+   along the segment of the traced data from i (s = 0) to j (s = 1); on the grid's
+   parameters, which enter those data affinely (controls, thrust, c.g.), the segment is the
+   changing parameter itself. The branch either reaches s = 1 (the equilibrium is present at
+   j), or turns at a *fold* (located; the branch comes back to s = 0 on the fold partner),
+   or fails (*unresolved*, counted). A state reached at j, or a fold partner back at i, that
+   is not yet in that case's list is added to it, marked as found by continuation.
+
+Each step is a chunk computed from the state after the previous stage only (rounds are
+Jacobi sweeps), so the orchestrator can checkpoint chunks and a resumed run is the same run:
+:func:`atlas_plan` is a generator that yields :class:`Stage` objects and receives each
+stage's chunks; :func:`run_in_memory` drives it without checkpoints.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable, Generator
+from dataclasses import dataclass
+
+import numpy as np
+
+from eqscan.atlas.settings import AtlasSettings, multistart_cases
+from eqscan.continuation.arclength import continue_branch
+from eqscan.continuation.branch import EndStatus
+from eqscan.continuation.settings import ContinuationSettings
+from eqscan.multistart.run import System, _wrapped_distance
+from eqscan.solve.batched import BatchSettings, solve_batch
+from eqscan.solve.status import Status
+
+
+class Found(enum.IntEnum):
+    """How an equilibrium entered a case's list (stored as ``found_by``)."""
+
+    MULTISTART = 0
+    NEWTON = 1        # Newton from a neighbour's equilibrium (one natural-parameter step)
+    ARCLENGTH = 2     # pseudo-arclength from a neighbour (or back from a fold)
+
+
+FOUND_MEANING = {Found.MULTISTART: "multistart", Found.NEWTON: "newton from neighbour",
+                 Found.ARCLENGTH: "arclength from neighbour"}
+
+
+class Outcome(enum.IntEnum):
+    """What became of one equilibrium of case i tracked to a neighbour j."""
+
+    NEWTON = 0        # present at j: Newton converged near it
+    ARRIVED = 1       # present at j: the arclength continuation reached j
+    FOLD = 2          # the branch turns at a fold between i and j (located)
+    UNRESOLVED = 3    # the continuation failed
+
+
+OUTCOME_MEANING = {Outcome.NEWTON: "present newton", Outcome.ARRIVED: "present arclength",
+                   Outcome.FOLD: "ends at fold", Outcome.UNRESOLVED: "unresolved"}
+
+
+@dataclass(frozen=True)
+class AtlasFamily:
+    """What the atlas needs of a family of square systems indexed by case.
+
+    ``system_at(j)`` is case j's :class:`~eqscan.multistart.run.System` (the same
+    ``residual`` object for every case, its data in ``args``, so nothing recompiles);
+    ``blend(args_i, args_j, s)`` (traced) the data at s ∈ [0, 1] on the segment between two
+    cases; ``multistart(j)`` ``{"x": (K, n), "count": (K,)}`` of case j's multistart;
+    ``describe(j, x)`` per-equilibrium columns of states x (K, n) at case j, at least
+    ``stable`` and ``spin`` (bool); ``same_tol`` the distance (X / x_scale) within which
+    two states are one equilibrium.
+    """
+
+    system_at: Callable[[int], System]
+    blend: Callable
+    multistart: Callable[[int], dict]
+    describe: Callable[[int, np.ndarray], dict]
+    solve: BatchSettings
+    same_tol: float
+
+
+@dataclass(frozen=True)
+class Stage:
+    """``n_chunks`` chunks ``compute(i) -> dict of arrays`` named ``name`` (checkpointed)."""
+
+    name: str
+    n_chunks: int
+    compute: Callable[[int], dict]
+    unit: str = "cases"
+
+
+# ------------------------------------------------------------------ the grid
+def neighbours(shape: tuple[int, ...], j: int) -> list[tuple[int, int]]:
+    """``[(i, dimension)]`` of case j's grid neighbours, in a fixed order."""
+    if not shape:
+        return []
+    idx = np.unravel_index(j, shape)
+    out = []
+    for d, n in enumerate(shape):
+        for step in (-1, 1):
+            k = idx[d] + step
+            if 0 <= k < n:
+                out.append((int(np.ravel_multi_index(idx[:d] + (k,) + idx[d + 1:], shape)), d))
+    return out
+
+
+class _State:
+    """The lists of equilibria per case and the bookkeeping of what was tracked where."""
+
+    def __init__(self, n_cases: int, n: int):
+        self.n = n
+        self.x = [np.zeros((0, n)) for _ in range(n_cases)]
+        self.found = [[] for _ in range(n_cases)]       # Found per equilibrium
+        self.source = [[] for _ in range(n_cases)]      # case it was found from (-1)
+        self.multistarted: list[int] = []
+        self.processed: dict[tuple[int, int], int] = {}
+        self.claimed: dict[tuple[int, int], set] = {}
+        self.tracks: list[tuple] = []     # (i, e, j, outcome, k or -1)
+        self.folds: list[tuple] = []      # (i, e, j, s, x, residual)
+
+    def add(self, j: int, x, found: int, source: int, dist: Callable) -> int:
+        """Index of x in case j's list, appended when no equilibrium lies within the tol."""
+        if len(self.x[j]):
+            d = dist(self.x[j], x)
+            k = int(np.argmin(d))
+            if d[k] <= 0:
+                return k
+        self.x[j] = np.vstack([self.x[j], np.asarray(x, float)[None]])
+        self.found[j].append(int(found))
+        self.source[j].append(int(source))
+        return len(self.x[j]) - 1
+
+    def pending(self, shape) -> dict[int, list[tuple[int, int, int]]]:
+        """``{j: [(i, first, stop)]}``: equilibria first..stop-1 of i not yet tracked to j."""
+        out = {}
+        for j in range(len(self.x)):
+            todo = [(i, self.processed.get((i, j), 0), len(self.x[i]))
+                    for i, _ in neighbours(shape, j)]
+            todo = [t for t in todo if t[1] < t[2]]
+            if todo:
+                out[j] = todo
+        return out
+
+
+# ------------------------------------------------------------------ one chunk: track into j
+def _arclength_settings(s: AtlasSettings, tol: float) -> ContinuationSettings:
+    return ContinuationSettings(ds=s.arclength_ds, ds_max=s.arclength_ds_max, ds_min=1e-7,
+                                max_steps=s.arclength_max_steps, lam_min=0.0, lam_max=1.0,
+                                newton_tol=tol, detect_hopf=False, detect_branch_points=False,
+                                locate_tol=s.fold_tol)
+
+
+def _segment_residual(family: AtlasFamily) -> Callable:
+    """``f(x, s, args_i, args_j)``: the residual on the segment (one object per family)."""
+    residual = family.system_at(0).residual
+
+    def f(x, s, args_i, args_j):
+        return residual(x, *family.blend(args_i, args_j, s))
+    return f
+
+
+class _Tracker:
+    """Tracks equilibria of neighbours into one case (the chunk computation)."""
+
+    def __init__(self, family: AtlasFamily, settings: AtlasSettings):
+        self.family, self.settings = family, settings
+        self.segment = _segment_residual(family)
+        self.arc = _arclength_settings(settings, family.solve.tol)
+
+    def newton(self, j: int, x0: np.ndarray):
+        sysj = self.family.system_at(j)
+        r = solve_batch(sysj.residual, x0, sysj.args, settings=self.family.solve,
+                        in_range=sysj.in_range, x_scale=sysj.x_scale)
+        y = sysj.canonical(r.x)
+        ok = (r.status == Status.CONVERGED) & (
+            _wrapped_distance(sysj, y, x0) <= self.settings.jump_tol)
+        return y, ok
+
+    def arclength(self, i: int, j: int, x0: np.ndarray):
+        """The branch from x0 at case i along the segment to j."""
+        si, sj = self.family.system_at(i), self.family.system_at(j)
+        in_range = si.in_range
+
+        def stop(x, lam):
+            return None if in_range is None or bool(in_range(x)) else "left the model's range"
+        return continue_branch(self.segment, x0, 0.0, self.arc, args=(si.args, sj.args),
+                               stop_fn=stop, x_scale=si.x_scale)
+
+
+def _track_chunk(tracker: _Tracker, state: _State, j: int,
+                 todo: list[tuple[int, int, int]]) -> dict:
+    """Every pending equilibrium of j's neighbours tracked to j (module docstring).
+
+    Returns the chunk: per tracked equilibrium (``src_case``, ``src_eq``, ``outcome``,
+    ``hit``: index into the new states ``new_x`` of cases ``new_case``), the new states with
+    how they were found, and the located folds.
+    """
+    src = [(i, e) for i, lo, hi in todo for e in range(lo, hi)]
+    x0 = np.stack([state.x[i][e] for i, e in src])
+    y, ok = tracker.newton(j, x0)
+    system = tracker.family.system_at(j)
+    tol, fresh = tracker.family.same_tol, []        # fresh: (m, y) of states new to j
+    claims: dict[tuple[int, int], list[int]] = {}
+    for m, (i, e) in enumerate(src):
+        if ok[m]:
+            k = _nearest(system, state.x[j], y[m], tol)
+            if k is None:
+                first = _nearest(system, np.array([f[1] for f in fresh]).reshape(-1, y.shape[1]),
+                                 y[m], tol)
+                k = -2 - (fresh[first][0] if first is not None else m)
+                fresh.append((m, y[m]))
+            claims.setdefault((i, k), []).append(m)
+    for (i, k), ms in claims.items():
+        if len(ms) > 1 or (k >= 0 and k in state.claimed.get((i, j), ())):
+            ok[ms] = False                  # not one-to-one: continue those by arclength
+    rows = _Rows(system.x_scale.size)
+    for m, (i, e) in enumerate(src):
+        if ok[m]:
+            rows.track(i, e, Outcome.NEWTON, rows.state(j, y[m], Found.NEWTON, i))
+            continue
+        b = tracker.arclength(i, j, x0[m])
+        for p in b.special_of("fold"):
+            rows.fold(i, e, p.lam, p.x, p.residual)
+        if b.end_status == EndStatus.LAM_MAX:
+            end = system.canonical(b.x[-1:])[0]
+            rows.track(i, e, Outcome.ARRIVED, rows.state(j, end, Found.ARCLENGTH, i))
+        elif b.end_status == EndStatus.LAM_MIN and b.special_of("fold"):
+            back = tracker.family.system_at(i).canonical(b.x[-1:])[0]
+            rows.state(i, back, Found.ARCLENGTH, j)   # the fold partner, back at i
+            rows.track(i, e, Outcome.FOLD, -1)
+        else:
+            rows.track(i, e, Outcome.UNRESOLVED, -1)
+    return rows.arrays()
+
+
+def _nearest(system: System, xs: np.ndarray, x, tol: float) -> int | None:
+    if not len(xs):
+        return None
+    d = _wrapped_distance(system, xs, x)
+    k = int(np.argmin(d))
+    return k if d[k] <= tol else None
+
+
+class _Rows:
+    """The columns of one tracking chunk, filled row by row."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.t: list[tuple] = []
+        self.s: list[tuple] = []
+        self.f: list[tuple] = []
+
+    def state(self, case: int, x, found: Found, source: int) -> int:
+        self.s.append((case, np.asarray(x, float), int(found), source))
+        return len(self.s) - 1
+
+    def track(self, i: int, e: int, outcome: Outcome, hit: int) -> None:
+        self.t.append((i, e, int(outcome), hit))
+
+    def fold(self, i: int, e: int, s: float, x, residual: float) -> None:
+        self.f.append((i, e, float(s), np.asarray(x, float), float(residual)))
+
+    def arrays(self) -> dict:
+        def col(rows, k, dtype):
+            return np.array([r[k] for r in rows], dtype=dtype)
+
+        def states(rows, k):
+            return np.array([r[k] for r in rows]).reshape(-1, self.n)
+        return {"src_case": col(self.t, 0, np.int64), "src_eq": col(self.t, 1, np.int64),
+                "outcome": col(self.t, 2, np.int8), "hit": col(self.t, 3, np.int64),
+                "new_case": col(self.s, 0, np.int64), "new_x": states(self.s, 1),
+                "new_found": col(self.s, 2, np.int8), "new_source": col(self.s, 3, np.int64),
+                "fold_case": col(self.f, 0, np.int64), "fold_eq": col(self.f, 1, np.int64),
+                "fold_s": col(self.f, 2, float), "fold_x": states(self.f, 3),
+                "fold_residual": col(self.f, 4, float)}
+
+
+# ------------------------------------------------------------------ merging chunks
+def _distance_to(family: AtlasFamily, j: int) -> Callable:
+    system = family.system_at(j)
+    return lambda xs, x: _wrapped_distance(system, xs, x) - family.same_tol
+
+
+def _merge_multistart(family, state: _State, cases: list[int], blocks: list[dict]) -> None:
+    for j, b in zip(cases, blocks):
+        for x in np.asarray(b["x"]).reshape(-1, state.n):
+            state.add(j, x, Found.MULTISTART, -1, _distance_to(family, j))
+        state.multistarted.append(j)
+
+
+def _merge_round(family, state: _State, targets: list[int], todos: list, blocks) -> bool:
+    """Apply one round's chunks in target order; True when a new equilibrium was added."""
+    before = sum(len(x) for x in state.x)
+    for j, todo, b in zip(targets, todos, blocks):
+        index = [state.add(int(c), x, f, int(src), _distance_to(family, int(c)))
+                 for c, x, f, src in zip(b["new_case"], b["new_x"], b["new_found"],
+                                         b["new_source"])]
+        for i, e, outcome, hit in zip(b["src_case"], b["src_eq"], b["outcome"], b["hit"]):
+            k = index[hit] if hit >= 0 else -1
+            if k >= 0:
+                state.claimed.setdefault((int(i), j), set()).add(k)
+            state.tracks.append((int(i), int(e), j, int(outcome), k))
+        for i, e, s, x, res in zip(b["fold_case"], b["fold_eq"], b["fold_s"], b["fold_x"],
+                                   b["fold_residual"]):
+            state.folds.append((int(i), int(e), j, float(s), x, float(res)))
+        for i, _, stop in todo:
+            state.processed[(i, j)] = stop
+    return sum(len(x) for x in state.x) > before
+
+
+# ------------------------------------------------------------------ the plan
+def atlas_plan(family: AtlasFamily, axes: tuple[np.ndarray, ...], settings: AtlasSettings,
+               ) -> Generator[Stage, list, dict]:
+    """The atlas as stages (module docstring): ``send`` each stage's chunks; the generator's
+    return value is :func:`finish`'s dict."""
+    shape = tuple(len(a) for a in axes)
+    n_cases = int(np.prod(shape)) if shape else 1
+    state = _State(n_cases, family.system_at(0).x_scale.size)
+    tracker = _Tracker(family, settings)
+    todo_ms = multistart_cases(shape, settings.multistart_stride)
+    rounds = 0
+    for p in range(settings.max_passes):
+        blocks = yield Stage(f"atlas-ms{p}", len(todo_ms),
+                             lambda k, cases=tuple(todo_ms): family.multistart(cases[k]))
+        _merge_multistart(family, state, todo_ms, blocks)
+        for r in range(settings.max_rounds):
+            work = state.pending(shape)
+            if not work:
+                break
+            targets = sorted(work)
+            todos = [work[j] for j in targets]
+            compute = (lambda k, t=tuple(targets), w=tuple(todos):
+                       _track_chunk(tracker, state, t[k], w[k]))
+            blocks = yield Stage(f"atlas-p{p}-r{r:03d}", len(targets), compute)
+            _merge_round(family, state, targets, todos, blocks)
+            rounds += 1
+        todo_ms = sorted({j for _, _, j, o, _ in state.tracks if o == Outcome.UNRESOLVED}
+                         - set(state.multistarted))
+        if not todo_ms:
+            break
+    return finish(family, axes, state, rounds, len(state.pending(shape)))
+
+
+def run_in_memory(family: AtlasFamily, axes, settings: AtlasSettings, progress=None) -> dict:
+    """:func:`atlas_plan` driven without checkpoints."""
+    plan = atlas_plan(family, axes, settings)
+    try:
+        stage = next(plan)
+        while True:
+            blocks = [stage.compute(i) for i in range(stage.n_chunks)]
+            if progress is not None:
+                progress(stage.name, stage.n_chunks)
+            stage = plan.send(blocks)
+    except StopIteration as done:
+        return done.value
+
+
+# ------------------------------------------------------------------ the result
+def finish(family: AtlasFamily, axes, state: _State, rounds: int, left: int) -> dict:
+    """The atlas as arrays: per case (C order, shape of the grid) the equilibria padded to
+    the largest count with ``present``, how each was found, the family's columns; the
+    tracking outcomes and the folds as tables (module docstring)."""
+    shape = tuple(len(a) for a in axes)
+    n_cases, n = len(state.x), state.n
+    K = max([len(x) for x in state.x] + [1])
+    x = np.full((n_cases, K, n), np.nan)
+    present = np.zeros((n_cases, K), bool)
+    found = np.full((n_cases, K), -1, np.int8)
+    source = np.full((n_cases, K), -1, np.int64)
+    columns: dict[str, np.ndarray] = {}
+    for j in range(n_cases):
+        m = len(state.x[j])
+        x[j, :m], present[j, :m] = state.x[j], True
+        found[j, :m], source[j, :m] = state.found[j], state.source[j]
+        for name, col in family.describe(j, state.x[j]).items():
+            col = np.asarray(col)
+            if name not in columns:
+                fill = False if col.dtype.kind == "b" else np.nan
+                columns[name] = np.full((n_cases, K) + col.shape[1:], fill,
+                                        dtype=bool if col.dtype.kind == "b" else float)
+            columns[name][j, :m] = col
+    counts = {"n_equilibria": present.sum(1),
+              "n_stable": (columns.get("stable", present & False) & present).sum(1),
+              "n_spin": (columns.get("spin", present & False) & present).sum(1),
+              "n_multistart": ((found == Found.MULTISTART) & present).sum(1),
+              "n_continuation": ((found > Found.MULTISTART) & present).sum(1)}
+    multistarted = np.zeros(n_cases, bool)
+    multistarted[state.multistarted] = True
+    grid = lambda a: a.reshape(shape + a.shape[1:])
+    tracks = np.array([t for t in state.tracks], dtype=np.int64).reshape(-1, 5)
+    folds = state.folds
+    fold_dim, fold_value = _fold_parameters(axes, folds)
+    return {
+        "shape": shape, "x": grid(x), "present": grid(present), "found_by": grid(found),
+        "source_case": grid(source), "columns": {k: grid(v) for k, v in columns.items()},
+        "counts": {k: grid(v.astype(np.int64)) for k, v in counts.items()},
+        "multistarted": grid(multistarted),
+        "tracks": {"src_case": tracks[:, 0], "src_eq": tracks[:, 1], "dst_case": tracks[:, 2],
+                   "outcome": tracks[:, 3].astype(np.int8), "dst_eq": tracks[:, 4]},
+        "folds": {"src_case": np.array([f[0] for f in folds], np.int64),
+                  "src_eq": np.array([f[1] for f in folds], np.int64),
+                  "dst_case": np.array([f[2] for f in folds], np.int64),
+                  "s": np.array([f[3] for f in folds], float),
+                  "x": np.array([f[4] for f in folds], float).reshape(-1, n),
+                  "residual": np.array([f[5] for f in folds], float),
+                  "dimension": fold_dim, "value": fold_value},
+        "rounds": rounds, "left_pending": left,
+    }
+
+
+def _fold_parameters(axes, folds) -> tuple[np.ndarray, np.ndarray]:
+    """The dimension along which each fold lies and its parameter value
+    a_i + s (a_j - a_i) (exact where the parameter enters the traced data affinely)."""
+    shape = tuple(len(a) for a in axes)
+    dims, values = [], []
+    for i, _, j, s, _, _ in folds:
+        a, b = np.unravel_index(i, shape), np.unravel_index(j, shape)
+        d = int(np.flatnonzero(np.array(a) != np.array(b))[0])
+        dims.append(d)
+        values.append(axes[d][a[d]] + s * (axes[d][b[d]] - axes[d][a[d]]))
+    return np.array(dims, np.int64), np.array(values, float)

@@ -1,0 +1,169 @@
+"""The atlas: a manufactured family with known roots and folds over a 2-D grid, resuming,
+one case against the plain multistart, and bad [atlas] input (docs/atlas.md)."""
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from eqscan._settings import ConfigError
+from eqscan.atlas.core import AtlasFamily, Found, Outcome, atlas_plan, run_in_memory
+from eqscan.atlas.settings import AtlasSettings, multistart_cases
+from eqscan.multistart.run import MultistartSettings, System, run_core
+from eqscan.solve.batched import BatchSettings
+
+P1 = np.linspace(-0.9, 1.1, 5)      # x1² = p1: two roots for p1 > 0, fold at p1 = 0
+P2 = np.linspace(-3.0, 3.0, 5)      # x2³ − 3 x2 = p2: three roots for |p2| < 2, folds at ±2
+SOLVE = BatchSettings(method="newton", pool_size=64, tol=1e-12)
+MS = MultistartSettings(chunk_size=64, solve=SOLVE, cluster_tol=1e-6)
+
+
+def _residual(x, p):
+    return jnp.stack([x[0] ** 2 - p[0] + 0.1 * (x[1] ** 3 - 3 * x[1] - p[1]) ** 2,
+                      x[1] ** 3 - 3 * x[1] - p[1]])
+
+
+def _exact_roots(p1, p2):
+    """Every real root: x2 of the cubic, then x1 = ±√p1 (the first row vanishes with the second)."""
+    x2 = [r.real for r in np.roots([1.0, 0.0, -3.0, -p2]) if abs(r.imag) < 1e-9]
+    x1 = [np.sqrt(p1), -np.sqrt(p1)] if p1 > 0 else []
+    return np.array([(a, b) for a in x1 for b in x2]).reshape(-1, 2)
+
+
+def _family(axes, starts=None):
+    grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(axes), -1).T
+    starts = (np.array(np.meshgrid(np.linspace(-2, 2, 5), np.linspace(-3, 3, 7)))
+              .reshape(2, -1).T if starts is None else starts)
+
+    def system_at(j):
+        return System(_residual, (jnp.asarray(grid[j]),), np.ones(2), lambda s: s)
+
+    def multistart(j):
+        c = run_core(system_at(j), starts, MS)["clusters"]
+        return {"x": c["x"], "count": c["count"]}
+
+    def describe(j, x):
+        stable = (x[:, 0] > 0) & (3 * x[:, 1] ** 2 - 3 > 0) if len(x) else np.zeros(0, bool)
+        return {"stable": stable, "spin": np.zeros(len(x), bool)}
+
+    blend = lambda a, b, s: (a[0] + s * (b[0] - a[0]),)
+    return AtlasFamily(system_at, blend, multistart, describe, SOLVE, 1e-6)
+
+
+SETTINGS = AtlasSettings(multistart_stride=2)
+
+
+@pytest.fixture(scope="module")
+def manufactured():
+    return run_in_memory(_family((P1, P2)), (P1, P2), SETTINGS)
+
+
+def test_every_root_at_every_grid_point(manufactured):
+    """Multistarts at 9 of 25 cases plus tracking find exactly the exact roots everywhere."""
+    a = manufactured
+    for i1, p1 in enumerate(P1):
+        for i2, p2 in enumerate(P2):
+            exact = _exact_roots(p1, p2)
+            got = a["x"][i1, i2][a["present"][i1, i2]]
+            assert len(got) == len(exact), (p1, p2, got)
+            for r in exact:
+                assert np.min(np.max(np.abs(got - r), axis=1)) < 1e-9
+    assert a["left_pending"] == 0
+    # the cases without a multistart got theirs by continuation only
+    assert np.all(a["counts"]["n_multistart"][~a["multistarted"]] == 0)
+    assert a["counts"]["n_continuation"].sum() > 0
+
+
+def test_folds_located_between_grid_points(manufactured):
+    """Every equilibrium missing at a neighbour ends at a fold located at p1 = 0 or p2 = ±2."""
+    a = manufactured
+    folds, tracks = a["folds"], a["tracks"]
+    assert np.all(tracks["outcome"] != Outcome.UNRESOLVED)
+    assert np.any(tracks["outcome"] == Outcome.FOLD)
+    exact = np.where(folds["dimension"] == 0, 0.0, np.sign(folds["value"]) * 2.0)
+    np.testing.assert_allclose(folds["value"], exact, atol=1e-6)
+    assert set(np.round(folds["value"][folds["dimension"] == 1], 6)) == {-2.0, 2.0}
+    # each fold lies between the grid points of its edge
+    for d, v, i, j in zip(folds["dimension"], folds["value"], folds["src_case"], folds["dst_case"]):
+        lo_hi = sorted(((P1, P2)[d][np.unravel_index(c, (5, 5))[d]] for c in (i, j)))
+        assert lo_hi[0] < v < lo_hi[1]
+
+
+def test_centre_multistart_alone_reaches_every_root():
+    """With one multistart (the centre) every other root is found by continuation and counted."""
+    axes = (P1[2:], P2[1:4])                # p1 > 0, |p2| < 2: six roots everywhere
+    a = run_in_memory(_family(axes), axes, AtlasSettings(multistart_stride=0))
+    assert np.all(a["counts"]["n_equilibria"] == 6)
+    assert a["counts"]["n_multistart"].sum() == 6 and a["multistarted"].sum() == 1
+    assert np.all(a["found_by"][a["present"] & ~a["multistarted"][..., None]]
+                  != Found.MULTISTART)
+
+
+def test_one_case_equals_plain_multistart():
+    """An atlas of one case is that case's multistart (same states, same order)."""
+    axes = (np.array([0.5]), np.array([1.0]))
+    fam = _family(axes)
+    a = run_in_memory(fam, axes, SETTINGS)
+    plain = fam.multistart(0)["x"]
+    np.testing.assert_array_equal(a["x"][0, 0][a["present"][0, 0]], plain)
+    assert a["tracks"]["src_case"].size == 0
+
+
+def _drive(plan, store: dict, stop_after: int | None = None):
+    """Drive a plan with a dict as checkpoint store; raise after ``stop_after`` new chunks."""
+    done = 0
+    try:
+        stage = next(plan)
+        while True:
+            blocks = []
+            for i in range(stage.n_chunks):
+                if (stage.name, i) not in store:
+                    if stop_after is not None and done == stop_after:
+                        raise KeyboardInterrupt
+                    store[(stage.name, i)] = stage.compute(i)
+                    done += 1
+                blocks.append(store[(stage.name, i)])
+            stage = plan.send(blocks)
+    except StopIteration as end:
+        return end.value
+
+
+def test_resume_equals_uninterrupted(manufactured):
+    """Interrupted after k chunks and resumed from the saved chunks: the same atlas."""
+    fam, store = _family((P1, P2)), {}
+    for k in (3, 7):
+        with pytest.raises(KeyboardInterrupt):
+            _drive(atlas_plan(fam, (P1, P2), SETTINGS), store, stop_after=k)
+    resumed = _drive(atlas_plan(fam, (P1, P2), SETTINGS), store)
+    for key in ("x", "present", "found_by", "source_case"):
+        np.testing.assert_array_equal(resumed[key], manufactured[key])
+    for group in ("tracks", "folds", "counts"):
+        for key, value in manufactured[group].items():
+            np.testing.assert_array_equal(resumed[group][key], value)
+
+
+def test_multistart_cases_include_both_ends():
+    assert multistart_cases((5, 5), 2) == [0, 2, 4, 10, 12, 14, 20, 22, 24]
+    assert multistart_cases((4,), 2) == [0, 2, 3]
+    assert multistart_cases((5, 3), 0) == [7]
+
+
+@pytest.mark.parametrize("tree, key", [
+    ({"dimensions": [{"key": "controls.dx_deg", "range": "-1:1:3"}]}, "atlas.dimensions[0].key"),
+    ({"dimensions": [{"key": "controls.de_deg", "range": "-1:1"}]}, "atlas.dimensions[0].range"),
+    ({"dimensions": [{"key": "controls.de_deg", "values": [1.0, 0.0, 2.0]}]},
+     "atlas.dimensions[0].values"),
+    ({"dimensions": [{"key": "controls.de_deg", "values": [0.0, 40.0]}]},
+     "atlas.dimensions[0].values"),
+    ({"dimensions": [{"key": "controls.de_deg", "range": "-1:1:3", "values": [1.0]}]},
+     "atlas.dimensions[0].range"),
+    ({"multistart_stride": -1}, "atlas.multistart_stride"),
+    ({"dimension": []}, "atlas.dimension"),
+])
+def test_bad_atlas_config_names_the_key(tree, key):
+    from eqscan.config.loader import build_config
+    from eqscan.config.schema import StudyConfig
+    with pytest.raises(ConfigError) as err:
+        build_config(StudyConfig, {"atlas": tree}, origin="atlas.toml")
+    assert key in str(err.value) and "atlas.toml" in str(err.value)
