@@ -29,17 +29,18 @@ _PUBLIC = {
     # the model, the stages, the study, the file
     "Model": "eqscan.api", "load_model": "eqscan.api", "load_config": "eqscan.api",
     "scan_equilibria": "eqscan.api", "continue_branches": "eqscan.api",
-    "multistart_equilibria": "eqscan.api",
+    "multistart_equilibria": "eqscan.api", "atlas_equilibria": "eqscan.api",
     "save_results": "eqscan.api", "read_result": "eqscan.api", "ResultFile": "eqscan.api", "run_study": "eqscan.study",
-    # results (one frozen type per stage; the atlas gets its own when it lands)
+    # results (one frozen type per stage)
     "ScanEquilibria": "eqscan.results", "Branches": "eqscan.results",
-    "Multistart": "eqscan.results",
+    "Multistart": "eqscan.results", "Atlas": "eqscan.results",
     # settings
     "StudyConfig": "eqscan.config.schema", "AeroSettings": "eqscan.config.schema",
     "ControlSettings": "eqscan.config.schema", "Aircraft": "eqscan.model.aircraft",
     "ScanSettings": "eqscan.scan.driver",
     "EquilibriumContinuationSettings": "eqscan.continuation.equilibrium",
     "MultistartSettings": "eqscan.multistart.run",
+    "AtlasSettings": "eqscan.atlas.settings", "AtlasDimension": "eqscan.atlas.settings",
     # errors
     "ConfigError": "eqscan._settings", "TableError": "eqscan.model.tables",
     "CheckpointError": "eqscan.io.checkpoint",

@@ -33,11 +33,13 @@ from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft
 from eqscan.model.tables import TableSet
 from eqscan.multistart.run import MultistartSettings, run_multistart
-from eqscan.results import Branches, Multistart, ScanEquilibria, _open_xarray
+from eqscan.results import Atlas, Branches, Multistart, ScanEquilibria, _open_xarray
 from eqscan.scan.driver import ScanSettings
 from eqscan.scan.driver import scan as _scan
 from eqscan.scan.labels import equilibrium_labels
 from eqscan.study import cached_problem, crosscheck_case, load_aero
+from eqscan.atlas.settings import AtlasSettings
+from eqscan.io.atlas_file import read_atlas
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +119,18 @@ def multistart_equilibria(model: Model, controls_deg=None, settings: MultistartS
     return Multistart(result, check)
 
 
+def atlas_equilibria(model: Model, settings: AtlasSettings | None = None, *,
+                     quiet: bool = True) -> Atlas:
+    """Every equilibrium over the case grid of ``settings`` (default: the config's
+    ``[atlas]``; docs/atlas.md), in memory: the ``/atlas`` group of ``eqscan atlas``."""
+    from eqscan.atlas_study import compute_atlas, dimensions
+    config = model.config if settings is None else dataclasses.replace(model.config,
+                                                                       atlas=settings)
+    config = dataclasses.replace(config, aircraft=model.aircraft)
+    result = compute_atlas(config, None, "model.config", quiet=quiet)
+    return Atlas(result, tuple(dimensions(config)), settings_to_dict(config.atlas))
+
+
 def save_results(path: str | os.PathLike, model: Model, *results, overwrite: bool = False
                  ) -> Path:
     """Write ``results`` (of the stage functions) with provenance and ``model.config`` to
@@ -133,7 +147,8 @@ def save_results(path: str | os.PathLike, model: Model, *results, overwrite: boo
     return path
 
 
-_STAGE_OF = {ScanEquilibria: "scan", Branches: "continuation", Multistart: "multistart"}
+_STAGE_OF = {ScanEquilibria: "scan", Branches: "continuation", Multistart: "multistart",
+             Atlas: "atlas"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,6 +183,11 @@ class ResultFile:
     def multistart(self, group: str = "/") -> dict:
         with h5py.File(self.path, "r") as f:
             return read_multistart(f[group])
+
+    def atlas(self) -> dict:
+        """``/atlas`` as :func:`eqscan.io.atlas_file.read_atlas` gives it."""
+        with h5py.File(self.path, "r") as f:
+            return read_atlas(f)
 
     def to_xarray(self, group: str):
         return _open_xarray(self.path, group)

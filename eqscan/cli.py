@@ -1,4 +1,4 @@
-"""Command line: ``eqscan run|scan|continue|multistart|plot|info|report|export|config|bench``
+"""Command line: ``eqscan run|scan|continue|multistart|atlas|plot|info|report|export|config|bench``
 (see README.md).
 
 Errors in the input (configuration, tables, existing outputs) end the program with exit
@@ -89,6 +89,24 @@ def _cmd_bifurcation(args) -> int:
     if not args.no_figures:
         for png in plot_bifurcation(out, args.figures or out.with_name(out.stem + "_figures")):
             print(f"wrote {png}", file=sys.stderr)
+    return 0
+
+
+def _cmd_atlas(args) -> int:
+    """``eqscan atlas CONFIG``: every equilibrium over the ``[atlas]`` grid, one file, figures."""
+    from eqscan.atlas_study import run_atlas
+    config, tree, origin = _load(args)
+    out = Path(args.output) if args.output else _default_out(args.config)
+    check_output_target(out, args.overwrite)
+    path = run_atlas(config, out, base_tree=tree, origin=origin, overwrite=args.overwrite,
+                     resume=args.resume, quiet=args.quiet)
+    if not args.quiet:
+        print(f"wrote {path}", file=sys.stderr)
+    if not args.no_figures:
+        from eqscan.plot.atlas import plot_atlas
+        for png in plot_atlas(path, args.figures or path.with_name(path.stem + "_figures")):
+            if not args.quiet:
+                print(f"wrote {png}", file=sys.stderr)
     return 0
 
 
@@ -257,6 +275,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--figures", help="figure folder (default <output>_figures)")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
     p.set_defaults(func=_cmd_bifurcation)
+    p = sub.add_parser("atlas", help="every equilibrium over the [atlas] grid of controls, "
+                                     "thrust and aircraft parameters (docs/atlas.md)")
+    p.add_argument("config")
+    p.add_argument("-o", "--output", help="result file (default out/<config>.h5)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing result file")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run from its last finished case")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--aerodata", help="table directory")
+    p.add_argument("--figures", help="figure folder (default <output>_figures)")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress")
+    p.set_defaults(func=_cmd_atlas)
     p = sub.add_parser("bench", help="benchmark harness (= python -m eqscan.bench)")
     p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the harness, e.g. --quick")
     p.set_defaults(func=_cmd_bench)

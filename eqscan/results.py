@@ -9,6 +9,7 @@ type                   HDF5 group                          writer
 :class:`ScanEquilibria`  ``/scan`` (``/scan/equilibria``)    :mod:`eqscan.io.scan_file`
 :class:`Branches`        ``/continuation/branches/<label>``  :mod:`eqscan.io.branches`
 :class:`Multistart`      ``/multistart`` (``…/clusters``)    :mod:`eqscan.io.multistart_file`
+:class:`Atlas`           ``/atlas``                          :mod:`eqscan.io.atlas_file`
 =====================  ==================================  ===============================
 
 Each has ``write(root)`` (the very writer the CLI uses, so a file written from the API and
@@ -17,7 +18,6 @@ the result into an in-memory HDF5 file and opens ``group`` with xarray's h5netcd
 the same Dataset as ``xarray.open_dataset(file, group=…, engine="h5netcdf")`` on the file,
 with the file's names, labels, units (``attrs["units"]``) and long names. xarray and
 h5netcdf are optional (``pip install eqscan[test]``).
-(The atlas, when it lands, gets its type here too.)
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from eqscan.io.atlas_file import Dimension, read_atlas, write_atlas
 from eqscan.io.branches import read_branches, write_branches
 from eqscan.io.multistart_file import read_multistart, write_multistart
 from eqscan.io.scan_file import read_equilibria, write_scan
@@ -178,3 +179,41 @@ class Multistart(_Result):
         """:func:`eqscan.io.multistart_file.read_multistart` of the written group."""
         with h5py.File(self._in_memory(), "r") as f:
             return read_multistart(f)
+
+
+@dataclasses.dataclass(frozen=True)
+class Atlas(_Result):
+    """The equilibrium atlas over a grid of cases (:mod:`eqscan.atlas`): ``result`` as
+    :func:`eqscan.atlas.core.finish` gives it (per case the padded equilibria with
+    ``present``, ``found_by``, ``sheet``, the columns, the counts; the tracks and folds),
+    ``dimensions`` the named case dimensions with their values, units and keys."""
+
+    result: Mapping[str, Any]
+    dimensions: tuple[Dimension, ...]
+    settings: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    default_group = "atlas"
+
+    @property
+    def counts(self) -> Mapping[str, np.ndarray]:
+        """``n_equilibria``, ``n_stable``, ``n_spin``, ``n_multistart``, ``n_continuation``
+        on the case grid."""
+        return self.result["counts"]
+
+    @property
+    def folds(self) -> Mapping[str, np.ndarray]:
+        return self.result["folds"]
+
+    def equilibria(self, *index: int) -> Mapping[str, np.ndarray]:
+        """The equilibria of the case at grid ``index``: ``x`` and every column."""
+        present = self.result["present"][index]
+        out = {"x": self.result["x"][index][present]}
+        out.update({k: v[index][present] for k, v in self.result["columns"].items()})
+        return out
+
+    def write(self, root: h5py.Group) -> h5py.Group:
+        return write_atlas(root, dict(self.result), list(self.dimensions), dict(self.settings))
+
+    def read_back(self) -> dict:
+        """:func:`eqscan.io.atlas_file.read_atlas` of the written group."""
+        with h5py.File(self._in_memory(), "r") as f:
+            return read_atlas(f)

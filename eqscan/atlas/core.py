@@ -352,18 +352,22 @@ def atlas_plan(family: AtlasFamily, axes: tuple[np.ndarray, ...], settings: Atla
     return finish(family, axes, state, rounds, len(state.pending(shape)))
 
 
-def run_in_memory(family: AtlasFamily, axes, settings: AtlasSettings, progress=None) -> dict:
-    """:func:`atlas_plan` driven without checkpoints."""
-    plan = atlas_plan(family, axes, settings)
+def drive(plan: Generator[Stage, list, dict], run_stage: Callable[[Stage], list] | None = None
+          ) -> dict:
+    """Run every stage of ``plan`` with ``run_stage(stage) -> chunks`` (default: compute
+    them in memory, in order) and return the plan's result."""
+    run_stage = run_stage or (lambda st: [st.compute(i) for i in range(st.n_chunks)])
     try:
         stage = next(plan)
         while True:
-            blocks = [stage.compute(i) for i in range(stage.n_chunks)]
-            if progress is not None:
-                progress(stage.name, stage.n_chunks)
-            stage = plan.send(blocks)
+            stage = plan.send(run_stage(stage))
     except StopIteration as done:
         return done.value
+
+
+def run_in_memory(family: AtlasFamily, axes, settings: AtlasSettings) -> dict:
+    """:func:`atlas_plan` driven without checkpoints."""
+    return drive(atlas_plan(family, axes, settings))
 
 
 # ------------------------------------------------------------------ the result
@@ -401,8 +405,10 @@ def finish(family: AtlasFamily, axes, state: _State, rounds: int, left: int) -> 
     tracks = np.array([t for t in state.tracks], dtype=np.int64).reshape(-1, 5)
     folds = state.folds
     fold_dim, fold_value = _fold_parameters(axes, folds)
+    names = family.system_at(0).unknown_names or tuple(f"x{k}" for k in range(n))
     return {
-        "shape": shape, "x": grid(x), "present": grid(present), "found_by": grid(found),
+        "shape": shape, "unknown_names": tuple(names),
+        "sheet": grid(_sheets(state, K)), "x": grid(x), "present": grid(present), "found_by": grid(found),
         "source_case": grid(source), "columns": {k: grid(v) for k, v in columns.items()},
         "counts": {k: grid(v.astype(np.int64)) for k, v in counts.items()},
         "multistarted": grid(multistarted),
@@ -430,3 +436,29 @@ def _fold_parameters(axes, folds) -> tuple[np.ndarray, np.ndarray]:
         dims.append(d)
         values.append(axes[d][a[d]] + s * (axes[d][b[d]] - axes[d][a[d]]))
     return np.array(dims, np.int64), np.array(values, float)
+
+
+def _sheets(state: _State, K: int) -> np.ndarray:
+    """(cases, K) label of the connected set of equilibria joined by tracks that reached the
+    neighbour (Newton or arclength): one smooth sheet of equilibria over the grid, ordered
+    by size (largest first; ties by the first (case, index)); −1 for padding."""
+    parent = {(j, k): (j, k) for j in range(len(state.x)) for k in range(len(state.x[j]))}
+
+    def root(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+    for i, e, j, outcome, k in state.tracks:
+        if outcome in (Outcome.NEWTON, Outcome.ARRIVED) and k >= 0:
+            a, b = root((i, e)), root((j, k))
+            parent[max(a, b)] = min(a, b)
+    members: dict[tuple, list] = {}
+    for node in sorted(parent):
+        members.setdefault(root(node), []).append(node)
+    order = sorted(members, key=lambda r: (-len(members[r]), r))
+    out = np.full((len(state.x), K), -1, np.int64)
+    for label, r in enumerate(order):
+        for j, k in members[r]:
+            out[j, k] = label
+    return out

@@ -22,6 +22,7 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         has_fields = "scan" in f and "sigma_q" in f["scan"]
         has_branches = "continuation/branches" in f and len(f["continuation/branches"]) > 0
         multistart_parents = multistart_groups(f)
+        has_atlas = "atlas" in f
     if has_fields:
         for k in range(n_controls):
             suffix = "" if n_controls == 1 else f"_case{k:03d}"
@@ -38,6 +39,9 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         suffix = "" if parent == "/" else "_" + parent.rsplit("/", 1)[-1]
         written.append(plot_multistart(h5_path, out_dir / f"fig3_multistart{suffix}.png",
                                        parent=parent))
+    if has_atlas:
+        from eqscan.plot.atlas import plot_atlas
+        written += plot_atlas(h5_path, out_dir)
     return written
 
 
