@@ -167,3 +167,67 @@ def test_bad_atlas_config_names_the_key(tree, key):
     with pytest.raises(ConfigError) as err:
         build_config(StudyConfig, {"atlas": tree}, origin="atlas.toml")
     assert key in str(err.value) and "atlas.toml" in str(err.value)
+
+
+def _write(atlas, path):
+    import h5py
+    from eqscan.io.atlas_file import Dimension, write_atlas
+    dims = [Dimension("p1", tuple(P1), "1", "p1"), Dimension("p2", tuple(P2), "1", "p2")]
+    with h5py.File(path, "w") as f:
+        write_atlas(f, atlas, dims)
+    return dims
+
+
+def _datasets(path) -> dict:
+    import h5py
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[()])
+                     if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def test_resume_after_an_exception_through_the_checkpoint_store(manufactured, tmp_path):
+    """The orchestrator's driver on a real ChunkStore: an exception after k chunks, then
+    --resume, gives a file equal dataset by dataset to the uninterrupted run's."""
+    from eqscan.atlas_study import drive_plan
+    from eqscan.io.checkpoint import ChunkStore
+
+    def failing(plan, k):
+        count = [0]
+
+        def wrap(stage):
+            def compute(i):
+                count[0] += 1
+                if count[0] > k:
+                    raise RuntimeError("stopped")
+                return stage.compute(i)
+            return dataclasses.replace(stage, compute=compute)
+        stage = plan.send(None)
+        while True:
+            blocks = yield wrap(stage)
+            stage = plan.send(blocks)
+    store = ChunkStore(tmp_path / "a.h5.partial", config="manufactured")
+    with pytest.raises(RuntimeError, match="stopped"):
+        drive_plan(failing(atlas_plan(_family((P1, P2)), (P1, P2), SETTINGS), 12), store,
+                   quiet=True)
+    resumed = drive_plan(atlas_plan(_family((P1, P2)), (P1, P2), SETTINGS), store, resume=True,
+                         quiet=True)
+    _write(resumed, tmp_path / "resumed.h5")
+    _write(manufactured, tmp_path / "plain.h5")
+    a, b = _datasets(tmp_path / "resumed.h5"), _datasets(tmp_path / "plain.h5")
+    assert sorted(a) == sorted(b) and len(a) > 30
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_atlas_to_xarray_is_the_files_group(manufactured, tmp_path):
+    xr = pytest.importorskip("xarray")
+    from eqscan.results import Atlas
+    dims = _write(manufactured, tmp_path / "a.h5")
+    atlas = Atlas(manufactured, tuple(dims))
+    with xr.open_dataset(tmp_path / "a.h5", group="atlas", engine="h5netcdf") as ds:
+        xr.testing.assert_identical(atlas.to_xarray(), ds.load())
+        assert ds.n_equilibria.sel(p1=P1[-1], p2=0.0).item() == 6
+    got = atlas.equilibria(4, 2)["x"]
+    assert len(got) == 6
