@@ -37,7 +37,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sections", default="scan,multistart,continuation",
                    help="comma-separated subset of scan, multistart, continuation, "
                         "bifurcation (opt-in: generic diagram and fold curve), "
-                        "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy)")
+                        "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy), "
+                        "atlas (opt-in: the 21 x 21 atlas of configs/atlas.toml, sampled "
+                        "against full multistarts)")
     return p
 
 
@@ -85,6 +87,9 @@ def run(args) -> dict:
     if "f16_bifurcation" in sections:
         from eqscan.bench import f16_bifurcation_bench
         res["f16_bifurcation"] = f16_bifurcation_bench.run(aero, quick=args.quick, log=_log)
+    if "atlas" in sections:
+        from eqscan.bench import atlas_bench
+        res["atlas"] = atlas_bench.run(quick=args.quick, log=_log)
     memory["max_rss_mb"] = machine.max_rss_mb()
     memory["device_peak_bytes"] = machine.device_peak_bytes()
     res["memory"] = memory
@@ -144,6 +149,12 @@ def _targets(res: dict) -> list[dict]:
         g = m.get("default_grid")
         add("multistart: 6.3e4 starts <= 30 s", g["solve_s"] if g else None,
             TARGETS["multistart_63k_s"], g is not None and g["solve_s"] <= TARGETS["multistart_63k_s"], "s")
+    if "atlas" in res:
+        a = res["atlas"]
+        add("21 x 21 atlas <= 10 min on 2 cores", a["wall_s"], a["target_s"],
+            a["wall_s"] <= a["target_s"], "s")
+        add("atlas holds every equilibrium of the sampled full multistarts",
+            float(a["complete_on_sample"]), 1.0, a["complete_on_sample"], "")
     if "continuation" in res:
         c = res["continuation"]
         add("full C_W branch <= 5 s after compilation", c["min_s"], TARGETS["branch_s"],
@@ -212,6 +223,12 @@ def table(res: dict) -> str:
         lines.append(f"| {key.replace('_', ' ')}: {r['problem']} (compile {r['compile_s']:.1f} s) | "
                      f"{r['n_points']} points | {r['min_s']:.3f} s ({_fmt(r['points_per_s'])} pts/s) "
                      f"| — | — |")
+    if "atlas" in res:
+        a = res["atlas"]
+        lines.append(f"| atlas {a['shape']} ({a['n_multistart_cases']} multistarts, load "
+                     f"{a['load_average_before'][0]:.1f}) | {a['n_equilibria']} equilibria | "
+                     f"{a['wall_s']:.1f} s | sample of full multistarts: "
+                     f"{'complete' if a['complete_on_sample'] else 'MISSING'} | — |")
     for key, r in res.get("f16_bifurcation", {}).items():
         sp = r["scipy"]
         lines.append(f"| F-16 {key.replace('_', ' ')} (compile {r['compile_s']:.1f} s) | "
