@@ -121,7 +121,9 @@ class AtlasSettings:
     multistart of their own and the tracking runs again (at most ``max_passes`` passes).
     """
 
-    dimensions: tuple[AtlasDimension, ...] = setting((), doc="the case grid ([[atlas.dimensions]])")
+    dimensions: tuple[AtlasDimension, ...] = setting(
+        (), doc="the case grid: [[atlas.dimensions]] tables of key, range or values, name "
+                "(docs/atlas.md)")
     multistart_stride: int = setting(0, lo=0, hi=100_000,
                                      doc="multistart at every k-th case along each dimension "
                                          "(ends included); 0: at the centre case only")
