@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from eqscan._settings import ConfigError
-from eqscan.atlas.core import AtlasFamily, Found, Outcome, atlas_plan, run_in_memory
+from eqscan.atlas.core import (AtlasFamily, Found, Outcome, PerCaseMultistart, atlas_plan,
+                               run_in_memory)
 from eqscan.atlas.settings import AtlasSettings, multistart_cases
 from eqscan.multistart.run import MultistartSettings, System, run_core
 from eqscan.solve.batched import BatchSettings
@@ -39,7 +40,7 @@ def _family(axes, starts=None):
     def system_at(j):
         return System(_residual, (jnp.asarray(grid[j]),), np.ones(2), lambda s: s)
 
-    def multistart(j):
+    def multistart_one(j):
         c = run_core(system_at(j), starts, MS)["clusters"]
         return {"x": c["x"], "count": c["count"]}
 
@@ -48,7 +49,8 @@ def _family(axes, starts=None):
         return {"stable": stable, "spin": np.zeros(len(x), bool)}
 
     blend = lambda a, b, s: (a[0] + s * (b[0] - a[0]),)
-    return AtlasFamily(system_at, blend, multistart, describe, SOLVE, 1e-6)
+    return AtlasFamily(system_at, blend, lambda cases: PerCaseMultistart(cases, multistart_one),
+                       describe, SOLVE, 1e-6)
 
 
 SETTINGS = AtlasSettings(multistart_stride=2)
@@ -105,7 +107,7 @@ def test_one_case_equals_plain_multistart():
     axes = (np.array([0.5]), np.array([1.0]))
     fam = _family(axes)
     a = run_in_memory(fam, axes, SETTINGS)
-    plain = fam.multistart(0)["x"]
+    plain = fam.multistart([0]).compute_block(0)["x"]
     np.testing.assert_array_equal(a["x"][0, 0][a["present"][0, 0]], plain)
     assert a["tracks"]["src_case"].size == 0
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import eqscan
-from eqscan.atlas.f16 import TRACK_POOL
+from eqscan.atlas.f16 import TRACK_POOL, F16Case, tracking_system
 from eqscan.cli import main
-from eqscan.multistart.run import MultistartSettings, _wrapped_distance, aircraft_system
+from eqscan.multistart.run import MultistartSettings, _wrapped_distance
 from eqscan.solve.batched import solve_batch
 
 pytestmark = pytest.mark.slow
@@ -53,8 +53,8 @@ def test_cli_file_equals_api_atlas(tiny):
 
 def _equilibria_near(aero, x, dr_deg, radius=0.5):
     """Distinct equilibria within ``radius`` (X / X_SCALE) of x at δr, from 64 starts near x."""
-    system = aircraft_system(aero, eqscan.Aircraft(), np.array([0.0, 0.0, dr_deg]),
-                             MultistartSettings())
+    system = tracking_system(aero, F16Case(eqscan.Aircraft(), np.array([0.0, 0.0, dr_deg]),
+                                           MultistartSettings()))
     x0 = x + np.random.default_rng(0).normal(size=(64, 8)) * system.x_scale * 0.05
     r = solve_batch(system.residual, x0, system.args, in_range=system.in_range,
                     settings=TRACK, x_scale=system.x_scale)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable, Generator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -76,7 +77,9 @@ class AtlasFamily:
     ``system_at(j)`` is case j's :class:`~eqscan.multistart.run.System` (the same
     ``residual`` object for every case, its data in ``args``, so nothing recompiles);
     ``blend(args_i, args_j, s)`` (traced) the data at s ∈ [0, 1] on the segment between two
-    cases; ``multistart(j)`` ``{"x": (K, n), "count": (K,)}`` of case j's multistart;
+    cases; ``multistart(cases)`` a job over those cases (``n_blocks``, ``compute_block(i)``,
+    ``finish(blocks)`` → per case ``{"x": (K, n), "count": (K,)}``; see
+    :class:`PerCaseMultistart`);
     ``describe(j, x)`` per-equilibrium columns of states x (K, n) at case j, at least
     ``stable`` and ``spin`` (bool); ``same_tol`` the distance (X / x_scale) within which
     two states are one equilibrium.
@@ -84,10 +87,27 @@ class AtlasFamily:
 
     system_at: Callable[[int], System]
     blend: Callable
-    multistart: Callable[[int], dict]
+    multistart: Callable[[list[int]], Any]
     describe: Callable[[int, np.ndarray], dict]
     solve: BatchSettings
     same_tol: float
+
+
+class PerCaseMultistart:
+    """A multistart job with one block per case: ``run_one(j) -> {"x", "count"}``."""
+
+    def __init__(self, cases: list[int], run_one: Callable[[int], dict]):
+        self.cases, self.run_one = list(cases), run_one
+
+    @property
+    def n_blocks(self) -> int:
+        return len(self.cases)
+
+    def compute_block(self, i: int) -> dict:
+        return self.run_one(self.cases[i])
+
+    def finish(self, blocks: list[dict]) -> list[dict]:
+        return blocks
 
 
 @dataclass(frozen=True)
@@ -331,9 +351,9 @@ def atlas_plan(family: AtlasFamily, axes: tuple[np.ndarray, ...], settings: Atla
     todo_ms = multistart_cases(shape, settings.multistart_stride)
     rounds = 0
     for p in range(settings.max_passes):
-        blocks = yield Stage(f"atlas-ms{p}", len(todo_ms),
-                             lambda k, cases=tuple(todo_ms): family.multistart(cases[k]))
-        _merge_multistart(family, state, todo_ms, blocks)
+        job = family.multistart(todo_ms)
+        blocks = yield Stage(f"atlas-ms{p}", job.n_blocks, job.compute_block, "chunks")
+        _merge_multistart(family, state, todo_ms, job.finish(blocks))
         for r in range(settings.max_rounds):
             work = state.pending(shape)
             if not work:

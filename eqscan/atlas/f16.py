@@ -1,14 +1,16 @@
-"""The F-16 as an atlas family: one multistart problem per case, blended between cases.
+"""The F-16 as an atlas family: one equilibrium problem per case, blended between cases.
 
 Each case is a resolved configuration (its controls, ``multistart.thrust_fraction`` and
-aircraft). Its :class:`~eqscan.multistart.run.System` is the multistart's
-(:func:`~eqscan.multistart.run.aircraft_system`: unknowns X = (v, α, β, p̂, q̂, r̂, θ, φ)
-at V_ref, traced :class:`~eqscan.multistart.equilibrium.TrimProblem`), so every case and
-every Newton or arclength step runs on kernels compiled once. Between two cases the
-traced controls, C_T and groups P are blended linearly, s ∈ [0, 1]; the controls and C_T
-enter them affinely, as does x_cg, so there the segment is the parameter itself and a fold's
-s gives its parameter value exactly; for other aircraft fields (mass, density, …) the
-segment is a homotopy that meets the model at the grid points only.
+aircraft). Its multistarts run in one lane pool (:func:`eqscan.multistart.cases.
+multistart_cases_job`: the cases of a pass are data of one compiled program). For the
+tracking, each case is a :class:`~eqscan.multistart.run.System` on the multistart's residual
+(:func:`eqscan.multistart.equilibrium.residual`: unknowns X = (v, α, β, p̂, q̂, r̂, θ, φ) at
+V_ref, traced :class:`~eqscan.multistart.equilibrium.TrimProblem`), so every case and every
+Newton or arclength step runs on kernels compiled once. Between two cases the traced
+controls, C_T and groups P are blended linearly, s ∈ [0, 1]; the controls and C_T enter them
+affinely, as does x_cg, so there the segment is the parameter itself and a fold's s gives
+its parameter value exactly; for other aircraft fields (mass, density, …) the segment is a
+homotopy that meets the model at the grid points only.
 
 Spin (docs/atlas.md): α above ``spin_alpha_deg`` (beyond the stall) and
 |ω| = √(p² + q² + r²) above ``spin_omega_radps``.
@@ -26,8 +28,10 @@ from eqscan.atlas.core import AtlasFamily
 from eqscan.atlas.settings import AtlasSettings
 from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft
+from eqscan.multistart import equilibrium as eq
+from eqscan.multistart.cases import Cases, multistart_cases_job
 from eqscan.multistart.equilibrium import TrimProblem
-from eqscan.multistart.run import MultistartSettings, aircraft_system, describe_clusters, multistart_job
+from eqscan.multistart.run import MultistartSettings, System, describe_clusters, multistart_job
 
 #: (name, units, long name) of the per-equilibrium columns :func:`describe` gives.
 COLUMNS = (("alpha_deg", "deg", "angle of attack"), ("beta_deg", "deg", "sideslip"),
@@ -52,11 +56,47 @@ class F16Case:
 
 
 def multistart_case(aero: AeroModel, case: F16Case) -> dict:
-    """The finished multistart of one case (the adapter over today's per-case
-    :func:`~eqscan.multistart.run.multistart_job`; the batched many-case pool of issue 11
-    item 1 replaces it here when it lands)."""
+    """The finished multistart of one case on its own (:func:`~eqscan.multistart.run.
+    multistart_job`), e.g. the full multistart that the benchmark checks the atlas with."""
     job = multistart_job(aero, case.aircraft, case.controls_deg, case.multistart)
     return job.finish([job.compute_block(i) for i in range(job.n_blocks)])
+
+
+class CasesMultistart:
+    """The multistarts of several cases in one lane pool (the atlas's multistart job):
+    blocks of :func:`~eqscan.multistart.cases.multistart_cases_job`, finished to
+    ``{"x", "count"}`` per case."""
+
+    def __init__(self, aero: AeroModel, cases: list[F16Case]):
+        base = cases[0].aircraft
+        numeric = [f.name for f in dataclasses.fields(base) if f.type in (float, "float")]
+        swept = {f: np.array([getattr(c.aircraft, f) for c in cases]) for f in numeric}
+        swept = {f: v for f, v in swept.items() if np.any(v != v[0])}
+        spec = Cases(np.array([c.controls_deg for c in cases]),
+                     np.array([c.multistart.thrust_fraction for c in cases]), swept)
+        self.job = multistart_cases_job(aero, base, spec, cases[0].multistart)
+
+    @property
+    def n_blocks(self) -> int:
+        return self.job.n_blocks
+
+    def compute_block(self, i: int) -> dict:
+        return self.job.compute_block(i)
+
+    def finish(self, blocks: list[dict]) -> list[dict]:
+        return [{"x": r["clusters"]["x"], "count": r["clusters"]["count"]}
+                for r in self.job.finish(blocks)]
+
+
+def tracking_system(aero: AeroModel, case: F16Case) -> System:
+    """One case's :class:`System` for the tracking (module docstring)."""
+    V_ref = case.multistart.reference_speed_mps
+    pb = eq.make_problem(aero, case.aircraft, case.controls_deg, case.multistart.thrust_fraction,
+                         V_ref)
+    return System(eq.residual, (pb,), eq.X_SCALE,
+                  lambda s: eq.starts_to_unknowns(s, case.aircraft, V_ref), eq.in_range,
+                  eq.canonical, periodic=(6, 7), symmetric_index=(2, 3, 5),
+                  unknown_names=eq.UNKNOWN_NAMES, unknown_units=eq.UNKNOWN_UNITS)
 
 
 def blend(args_i: tuple, args_j: tuple, s) -> tuple:
@@ -90,16 +130,12 @@ def describe(aero: AeroModel, case: F16Case, x: np.ndarray, settings: AtlasSetti
 def f16_family(aero: AeroModel, cases: list[F16Case], settings: AtlasSettings) -> AtlasFamily:
     """The :class:`~eqscan.atlas.core.AtlasFamily` of the F-16 over ``cases`` (C order)."""
     @functools.lru_cache(maxsize=None)
-    def system_at(j: int):
-        c = cases[j]
-        return aircraft_system(aero, c.aircraft, c.controls_deg, c.multistart)
-
-    def multistart(j: int) -> dict:
-        cl = multistart_case(aero, cases[j])["clusters"]
-        return {"x": cl["x"], "count": cl["count"]}
+    def system_at(j: int) -> System:
+        return tracking_system(aero, cases[j])
 
     ms = cases[0].multistart
     solve = dataclasses.replace(ms.solve, pool_size=TRACK_POOL)
-    return AtlasFamily(system_at, blend, multistart,
+    return AtlasFamily(system_at, blend,
+                       lambda picks: CasesMultistart(aero, [cases[j] for j in picks]),
                        lambda j, x: describe(aero, cases[j], x, settings), solve,
                        ms.cluster_tol)
