@@ -32,6 +32,10 @@ def _exact_roots(p1, p2):
     return np.array([(a, b) for a in x1 for b in x2]).reshape(-1, 2)
 
 
+def _blend(a, b, s):
+    return (a[0] + s * (b[0] - a[0]),)
+
+
 def _family(axes, starts=None):
     grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(axes), -1).T
     starts = (np.array(np.meshgrid(np.linspace(-2, 2, 5), np.linspace(-3, 3, 7)))
@@ -48,8 +52,7 @@ def _family(axes, starts=None):
         stable = (x[:, 0] > 0) & (3 * x[:, 1] ** 2 - 3 > 0) if len(x) else np.zeros(0, bool)
         return {"stable": stable, "spin": np.zeros(len(x), bool)}
 
-    blend = lambda a, b, s: (a[0] + s * (b[0] - a[0]),)
-    return AtlasFamily(system_at, blend, lambda cases: PerCaseMultistart(cases, multistart_one),
+    return AtlasFamily(system_at, _blend, lambda cases: PerCaseMultistart(cases, multistart_one),
                        describe, SOLVE, 1e-6)
 
 

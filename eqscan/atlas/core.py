@@ -30,6 +30,7 @@ stage's chunks; :func:`run_in_memory` drives it without checkpoints.
 from __future__ import annotations
 
 import enum
+import functools
 from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from typing import Any
@@ -181,12 +182,12 @@ def _arclength_settings(s: AtlasSettings, tol: float) -> ContinuationSettings:
                                 locate_tol=s.fold_tol)
 
 
-def _segment_residual(family: AtlasFamily) -> Callable:
-    """``f(x, s, args_i, args_j)``: the residual on the segment (one object per family)."""
-    residual = family.system_at(0).residual
-
+@functools.lru_cache(maxsize=None)
+def _segment_residual(residual: Callable, blend: Callable) -> Callable:
+    """``f(x, s, args_i, args_j)``: the residual on the segment between two cases; one object
+    per (residual, blend), so the continuation kernel compiles once per process."""
     def f(x, s, args_i, args_j):
-        return residual(x, *family.blend(args_i, args_j, s))
+        return residual(x, *blend(args_i, args_j, s))
     return f
 
 
@@ -195,7 +196,7 @@ class _Tracker:
 
     def __init__(self, family: AtlasFamily, settings: AtlasSettings):
         self.family, self.settings = family, settings
-        self.segment = _segment_residual(family)
+        self.segment = _segment_residual(family.system_at(0).residual, family.blend)
         self.arc = _arclength_settings(settings, family.solve.tol)
 
     def newton(self, j: int, x0: np.ndarray):
