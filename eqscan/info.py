@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import h5py
+import numpy as np
 from eqscan.io.hdf5 import check_schema
 from eqscan.io.scan_file import read_equilibria
 
@@ -36,7 +37,29 @@ def summary(h5_path) -> str:
         lines += _branches(h5_path)
     lines += _multistart(h5_path)
     lines += _certify(h5_path)
+    lines += _atlas(h5_path)
     return "\n".join(lines)
+
+
+def _atlas(h5_path) -> list[str]:
+    """Totals of ``/atlas`` (docs/atlas.md)."""
+    with h5py.File(h5_path, "r") as f:
+        if "atlas" not in f:
+            return []
+        g = f["atlas"]
+        dims = [str(d) for d in np.atleast_1d(g.attrs["dimensions"])]
+        shape = " x ".join(f"{d} {g[d].shape[0]}" for d in dims) or "one case"
+        n = {k: int(g[k][()].sum()) for k in ("n_equilibria", "n_stable", "n_spin",
+                                               "n_multistart", "n_continuation")}
+        outcome = g["tracks/outcome"][()]
+        lines = [f"\n## atlas ({shape}; {int(g['multistarted'][()].sum())} multistarts, "
+                 f"{int(g.attrs['rounds'])} tracking rounds)",
+                 f"equilibria {n['n_equilibria']} (stable {n['n_stable']}, spin {n['n_spin']}; "
+                 f"by multistart {n['n_multistart']}, by continuation {n['n_continuation']})",
+                 f"tracks: present {int(np.sum(outcome <= 1))}, ends at fold "
+                 f"{int(np.sum(outcome == 2))}, unresolved {int(np.sum(outcome == 3))}; "
+                 f"folds located {g['folds/s'].shape[0]}"]
+    return lines
 
 
 def _cases(h5_path) -> list[str]:

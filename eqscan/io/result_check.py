@@ -15,7 +15,8 @@ from eqscan.model.tables import regular_file_problem
 
 #: What a command needs from the file -> (HDF5 path that must exist, how to make one).
 NEEDS = {
-    "results": (("scan", "continuation", "multistart", "cases"), "the results of a stage"),
+    "results": (("scan", "continuation", "multistart", "cases", "atlas"),
+                "the results of a stage"),
     "scan": ("scan/equilibria", "a scan (eqscan scan ... -o FILE)"),
     "branches": ("continuation/branches", "continuation branches (eqscan run or continue)"),
 }
