@@ -60,10 +60,12 @@ def dimensions(config: StudyConfig) -> list[Dimension]:
 
 
 def compute_atlas(config: StudyConfig, base_tree: dict | None, origin: str, *, store: ChunkStore | None
-                  = None, resume: bool = False, quiet: bool = False) -> dict:
+                  = None, resume: bool = False, quiet: bool = False,
+                  cases: list[F16Case] | None = None) -> dict:
     """The atlas as :func:`eqscan.atlas.core.finish` gives it; each stage's chunks through
-    ``store`` (checkpointed) when given, else in memory."""
-    cases = atlas_cases(config, base_tree, origin)
+    ``store`` (checkpointed) when given, else in memory (``cases``: :func:`atlas_cases`'s,
+    when already built)."""
+    cases = atlas_cases(config, base_tree, origin) if cases is None else cases
     _, aero = load_aero(config.aero)
     family = f16_family(aero, cases, config.atlas)
     return drive_plan(atlas_plan(family, config.atlas.axes(), config.atlas), store, resume,
@@ -100,12 +102,12 @@ def run_atlas(config: StudyConfig, out_path: str | Path, *, base_tree: dict | No
         if out_path.exists() and not overwrite:
             raise FileExistsError(f"{out_path} exists; pass --overwrite to replace it")
         tables, _ = load_aero(config.aero)
-        atlas_cases(config, base_tree or {}, origin)       # every case's values, before work
+        cases = atlas_cases(config, base_tree, origin)     # every case's values, before work
         store = ChunkStore(partial_path(out_path),
                            config=config_to_toml(config) + "atlas" + tables.sha256)
         t0 = time.perf_counter()
-        atlas = compute_atlas(config, base_tree or {}, origin, store=store, resume=resume,
-                              quiet=quiet)
+        atlas = compute_atlas(config, base_tree, origin, store=store, resume=resume,
+                              quiet=quiet, cases=cases)
         log.info("atlas: %d cases (%.1f s)", config.atlas.n_cases, time.perf_counter() - t0)
         raise_if_signalled()
         try:

@@ -227,7 +227,7 @@ def table(res: dict) -> str:
         a = res["atlas"]
         lines.append(f"| atlas {a['shape']} ({a['n_multistart_cases']} multistarts, load "
                      f"{a['load_average_before'][0]:.1f}) | {a['n_equilibria']} equilibria | "
-                     f"{a['wall_s']:.1f} s | sample of full multistarts: "
+                     f"{a['wall_s']:.1f} s ({a['cpu_s']:.0f} s CPU) | sample of full multistarts: "
                      f"{'complete' if a['complete_on_sample'] else 'MISSING'} | — |")
     for key, r in res.get("f16_bifurcation", {}).items():
         sp = r["scipy"]

@@ -7,7 +7,8 @@ multistart, the full multistart of the paper (``[multistart]`` of that config, 7
 every equilibrium it finds must be in the atlas's list of that case (same equilibrium: max
 |ΔX / X_SCALE| ≤ 10 cluster_tol). ``--quick``: a 5 × 5 grid over ±5° with 2048 Sobol' starts
 and one sample case against a 8192-start multistart. The load average is recorded beside
-the number (timings on a shared machine are worth what its load allows).
+the number, and the process's CPU time (all threads) beside the wall time: on a shared
+machine the wall time is worth what its load allows.
 """
 
 from __future__ import annotations
@@ -63,11 +64,11 @@ def run(*, quick: bool = False, n_sample: int = 3, log=print) -> dict:
     _, aero = load_aero(config.aero)
     load0 = os.getloadavg()
     log(f"atlas: {config.atlas.shape} cases, multistart stride {config.atlas.multistart_stride}")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     atlas = compute_atlas(config, tree, str(CONFIG), quiet=True)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     load1 = os.getloadavg()
-    log(f"atlas: {wall:.1f} s (load {load0[0]:.1f} -> {load1[0]:.1f})")
+    log(f"atlas: {wall:.1f} s wall, {cpu:.1f} s CPU (load {load0[0]:.1f} -> {load1[0]:.1f})")
     full_cfg, _ = _config(QUICK[:2] + ["multistart.grid.n_sobol=8192", 'multistart.grid.kind="sobol"',
                                        "multistart.chunk_size=8192"] if quick else [])
     cases = atlas_cases(full_cfg, None, str(CONFIG))
@@ -77,7 +78,7 @@ def run(*, quick: bool = False, n_sample: int = 3, log=print) -> dict:
         log(f"atlas: case {j}: full multistart {checks[-1]['n_full']}, atlas "
             f"{checks[-1]['n_atlas']}, missing {checks[-1]['missing']}")
     outcomes = np.bincount(atlas["tracks"]["outcome"], minlength=4)
-    return {"shape": list(atlas["shape"]), "wall_s": wall, "target_s": TARGET_S,
+    return {"shape": list(atlas["shape"]), "wall_s": wall, "cpu_s": cpu, "target_s": TARGET_S,
             "load_average_before": load0, "load_average_after": load1,
             "n_equilibria": int(atlas["counts"]["n_equilibria"].sum()),
             "n_continuation": int(atlas["counts"]["n_continuation"].sum()),
