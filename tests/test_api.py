@@ -51,6 +51,7 @@ def test_every_public_name_is_importable_documented_and_in_api_md():
     ("scan_equilibria", ["model", "controls_deg", "settings"]),
     ("continue_branches", ["model", "seeds", "settings"]),
     ("multistart_equilibria", ["model", "controls_deg", "settings", "branches"]),
+    ("atlas_equilibria", ["model", "settings", "quiet"]),
     ("save_results", ["path", "model", "results", "overwrite"]),
     ("read_result", ["path"]),
     ("run_study", ["config", "out_path", "stages", "sweeps", "base_tree", "origin",
