@@ -10,7 +10,8 @@ neighbours when their indices differ by one along one dimension. A *pass*:
 1. a multistart at the pass's cases (:func:`eqscan.atlas.settings.multistart_cases`, then the
    cases where a continuation failed);
 2. *rounds* until nothing is pending: for every case j and every equilibrium x of a
-   neighbour i not yet tracked to j, Newton at j's parameters from x (the batched solver,
+   neighbour i not yet tracked to j (none where x was itself reached by tracking an
+   equilibrium of j to i: that pair is known), Newton at j's parameters from x (the batched solver,
    one call per j). It is accepted when it converges within ``jump_tol`` (Chebyshev in
    X / x_scale) of x and no other equilibrium of i lands on the same one of j. Otherwise x
    is continued by pseudo-arclength (:func:`eqscan.continuation.arclength.continue_branch`)
@@ -65,10 +66,15 @@ class Outcome(enum.IntEnum):
     ARRIVED = 1       # present at j: the arclength continuation reached j
     FOLD = 2          # the branch turns at a fold between i and j (located)
     UNRESOLVED = 3    # the continuation failed
+    REVERSE = 4       # present at j: an equilibrium of j was already tracked to this one
+
+
+PRESENT = (Outcome.NEWTON, Outcome.ARRIVED, Outcome.REVERSE)
 
 
 OUTCOME_MEANING = {Outcome.NEWTON: "present newton", Outcome.ARRIVED: "present arclength",
-                   Outcome.FOLD: "ends at fold", Outcome.UNRESOLVED: "unresolved"}
+                   Outcome.FOLD: "ends at fold", Outcome.UNRESOLVED: "unresolved",
+                   Outcome.REVERSE: "present reverse"}
 
 
 @dataclass(frozen=True)
@@ -147,6 +153,7 @@ class _State:
         self.multistarted: list[int] = []
         self.processed: dict[tuple[int, int], int] = {}
         self.claimed: dict[tuple[int, int], set] = {}
+        self.reached: dict[tuple[int, int], dict[int, int]] = {}   # (i, j): {k at j: e at i}
         self.tracks: list[tuple] = []     # (i, e, j, outcome, k or -1)
         self.folds: list[tuple] = []      # (i, e, j, s, x, residual)
 
@@ -228,11 +235,18 @@ def _track_chunk(tracker: _Tracker, state: _State, j: int,
     how they were found, and the located folds.
     """
     src = [(i, e) for i, lo, hi in todo for e in range(lo, hi)]
+    known = {m: state.reached[(j, i)][e] for m, (i, e) in enumerate(src)
+             if e in state.reached.get((j, i), {})}     # e was reached from j's equilibrium
     x0 = np.stack([state.x[i][e] for i, e in src])
-    y, ok = tracker.newton(j, x0)
+    todo_newton = [m for m in range(len(src)) if m not in known]
+    y, ok = np.array(x0), np.zeros(len(src), bool)
+    if todo_newton:
+        y[todo_newton], ok[todo_newton] = tracker.newton(j, x0[todo_newton])
     system = tracker.family.system_at(j)
     tol, fresh = tracker.family.same_tol, []        # fresh: (m, y) of states new to j
     claims: dict[tuple[int, int], list[int]] = {}
+    for m, k in known.items():
+        claims.setdefault((src[m][0], k), []).append(m)
     for m, (i, e) in enumerate(src):
         if ok[m]:
             k = _nearest(system, state.x[j], y[m], tol)
@@ -247,6 +261,10 @@ def _track_chunk(tracker: _Tracker, state: _State, j: int,
             ok[ms] = False                  # not one-to-one: continue those by arclength
     rows = _Rows(system.x_scale.size)
     for m, (i, e) in enumerate(src):
+        if m in known:                      # present: j's equilibrium known[m] reached e
+            rows.track(i, e, Outcome.REVERSE, rows.state(j, state.x[j][known[m]], Found.NEWTON,
+                                                         i))
+            continue
         if ok[m]:
             rows.track(i, e, Outcome.NEWTON, rows.state(j, y[m], Found.NEWTON, i))
             continue
@@ -331,6 +349,7 @@ def _merge_round(family, state: _State, targets: list[int], todos: list, blocks)
             k = index[hit] if hit >= 0 else -1
             if k >= 0:
                 state.claimed.setdefault((int(i), j), set()).add(k)
+                state.reached.setdefault((int(i), j), {})[k] = int(e)
             state.tracks.append((int(i), int(e), j, int(outcome), k))
         for i, e, s, x, res in zip(b["fold_case"], b["fold_eq"], b["fold_s"], b["fold_x"],
                                    b["fold_residual"]):
@@ -471,7 +490,7 @@ def _sheets(state: _State, K: int) -> np.ndarray:
             a = parent[a]
         return a
     for i, e, j, outcome, k in state.tracks:
-        if outcome in (Outcome.NEWTON, Outcome.ARRIVED) and k >= 0:
+        if outcome in PRESENT and k >= 0:
             a, b = root((i, e)), root((j, k))
             parent[max(a, b)] = min(a, b)
     members: dict[tuple, list] = {}

@@ -19,7 +19,7 @@
       multistarted (dims…)       uint8 mask: a multistart ran at this case
       tracks/                    table (row): src_case, src_eq, dst_case, dst_eq, outcome
                                  (flags: present_newton, present_arclength, ends_at_fold,
-                                 unresolved)
+                                 unresolved, present_reverse)
       folds/                     table (row): src_case, src_eq, dst_case, dimension (index),
                                  value (the parameter at the fold), s, residual, the unknowns
 
