@@ -236,3 +236,18 @@ def test_atlas_to_xarray_is_the_files_group(manufactured, tmp_path):
         assert ds.n_equilibria.sel(p1=P1[-1], p2=0.0).item() == 6
     got = atlas.equilibria(4, 2)["x"]
     assert len(got) == 6
+
+
+@pytest.mark.parametrize("name, shape, stride", [("atlas", (21, 21), 10),
+                                                 ("atlas_small", (3, 3), 1)])
+def test_shipped_atlas_configs_load(name, shape, stride):
+    """configs/atlas.toml: the paper's case over 21 x 21 (de, dr) at T/T_max = 0.2."""
+    from pathlib import Path
+
+    from eqscan.config.loader import load_config
+    from eqscan.config.schema import StudyConfig
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / f"{name}.toml",
+                      StudyConfig)
+    assert cfg.atlas.shape == shape and cfg.atlas.multistart_stride == stride
+    assert [d.key for d in cfg.atlas.dimensions] == ["controls.de_deg", "controls.dr_deg"]
+    assert cfg.multistart.thrust_fraction == 0.2
