@@ -151,7 +151,8 @@ def _targets(res: dict) -> list[dict]:
             TARGETS["multistart_63k_s"], g is not None and g["solve_s"] <= TARGETS["multistart_63k_s"], "s")
     if "atlas" in res:
         a = res["atlas"]
-        add("21 x 21 atlas <= 10 min on 2 cores", a["wall_s"], a["target_s"],
+        add(f"atlas {' x '.join(map(str, a['shape']))} <= 10 min on 2 cores (target: 21 x 21)",
+            a["wall_s"], a["target_s"],
             a["wall_s"] <= a["target_s"], "s")
         add("atlas holds every equilibrium of the sampled full multistarts",
             float(a["complete_on_sample"]), 1.0, a["complete_on_sample"], "")
