@@ -44,7 +44,9 @@ def _parser() -> argparse.ArgumentParser:
                         "f16_bifurcation (opt-in: F-16 diagram and fold curve vs SciPy), "
                         "cases (opt-in: many multistart cases in one pool vs one by one, "
                         "and the rate at 1e5 starts), "
-                        "certify (opt-in: the interval certificate of the paper's case)")
+                        "certify (opt-in: the interval certificate of the paper's case), "
+                        "atlas (opt-in: the 21 x 21 atlas of configs/atlas.toml, sampled "
+                        "against full multistarts)")
     p.add_argument("--scan-chunk-rows", type=int, default=None,
                    help="α-rows per scan block (default: the scan's, 128; a GPU wants ~1000)")
     p.add_argument("--pool-size", type=int, default=None,
@@ -109,6 +111,9 @@ def run(args) -> dict:
     if "certify" in sections:
         from eqscan.bench import certify_bench
         res["certify"] = certify_bench.run(aero, P, quick=args.quick, log=_log)
+    if "atlas" in sections:
+        from eqscan.bench import atlas_bench
+        res["atlas"] = atlas_bench.run(quick=args.quick, log=_log)
     memory["max_rss_mb"] = machine.max_rss_mb()
     memory.update(machine.device_memory())
     res["memory"] = memory
@@ -197,6 +202,13 @@ def _targets(res: dict) -> list[dict]:
             v = sp[k]["per_start"] if k in sp else None
             add(f"multistart per start >= {TARGETS[target]:g}x {k} (same starts)", v,
                 TARGETS[target], v is not None and v >= TARGETS[target], "x")
+    if "atlas" in res:
+        a = res["atlas"]
+        add(f"atlas {' x '.join(map(str, a['shape']))} <= 10 min on 2 cores (target: 21 x 21)",
+            a["wall_s"], a["target_s"],
+            a["wall_s"] <= a["target_s"], "s")
+        add("atlas holds every equilibrium of the sampled full multistarts",
+            float(a["complete_on_sample"]), 1.0, a["complete_on_sample"], "")
     if "continuation" in res:
         c = res["continuation"]
         add("full C_W branch <= 5 s after compilation", c["min_s"], TARGETS["branch_s"],
@@ -284,6 +296,12 @@ def table(res: dict) -> str:
         lines.append(f"| {key.replace('_', ' ')}: {r['problem']} (compile {r['compile_s']:.1f} s) | "
                      f"{r['n_points']} points | {r['min_s']:.3f} s ({_fmt(r['points_per_s'])} pts/s) "
                      f"| — | — |")
+    if "atlas" in res:
+        a = res["atlas"]
+        lines.append(f"| atlas {a['shape']} ({a['n_multistart_cases']} multistarts, load "
+                     f"{a['load_average_before'][0]:.1f}) | {a['n_equilibria']} equilibria | "
+                     f"{a['wall_s']:.1f} s ({a['cpu_s']:.0f} s CPU) | sample of full multistarts: "
+                     f"{'complete' if a['complete_on_sample'] else 'MISSING'} | — |")
     for key, r in res.get("f16_bifurcation", {}).items():
         sp = r["scipy"]
         lines.append(f"| F-16 {key.replace('_', ' ')} (compile {r['compile_s']:.1f} s) | "

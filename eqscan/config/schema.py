@@ -14,6 +14,7 @@ import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.certify.run import CertifySettings
+from eqscan.atlas.settings import AtlasSettings
 from eqscan.continuation.aircraft_bifurcation import AircraftBifurcationSettings
 from eqscan.continuation.census import CensusSettings
 from eqscan.continuation.equilibrium import EquilibriumContinuationSettings
@@ -82,6 +83,7 @@ class StudyConfig:
         default_factory=AircraftBifurcationSettings)
     census: CensusSettings = dataclasses.field(default_factory=CensusSettings)
     certify: CertifySettings = dataclasses.field(default_factory=CertifySettings)
+    atlas: AtlasSettings = dataclasses.field(default_factory=AtlasSettings)
 
     def __post_init__(self):
         check_settings(self)

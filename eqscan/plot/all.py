@@ -25,6 +25,7 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
         multistart_parents = multistart_groups(f)
         has_census = "census" in f
         n_certified = int(f["certify"].attrs["n_cases"]) if "certify" in f else 0
+        has_atlas = "atlas" in f
     if has_fields:
         for k in range(n_controls):
             suffix = "" if n_controls == 1 else f"_case{k:03d}"
@@ -47,6 +48,9 @@ def plot_all(h5_path, out_dir=None) -> list[Path]:
     for k in range(n_certified):
         suffix = "" if n_certified == 1 else f"_case{k:03d}"
         written.append(plot_certify(h5_path, out_dir / f"certify{suffix}.png", k))
+    if has_atlas:
+        from eqscan.plot.atlas import plot_atlas
+        written += plot_atlas(h5_path, out_dir)
     return written
 
 
