@@ -9,7 +9,8 @@ prefix names fails that test until it is placed here.
 """
 
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("base", ("eqscan._settings", "eqscan._cache", "eqscan._layers", "eqscan.progress")),
+    ("base", ("eqscan._settings", "eqscan._cache", "eqscan._layers", "eqscan.progress",
+              "eqscan._devices")),
     ("tables", ("eqscan.model.tables", "eqscan.model.spline")),
     ("aero", ("eqscan.model.aero",)),
     ("eom", ("eqscan.model",)),                      # aircraft, eom, eom_si
@@ -19,6 +20,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("config", ("eqscan.config",)),                   # TOML onto the stages' settings
     ("plot", ("eqscan.plot",)),                       # figures from files only
     ("app", ("eqscan.study", "eqscan.api", "eqscan.info", "eqscan.cli", "eqscan.bench",
+             "eqscan.units", "eqscan.shards",
              "eqscan")),                              # orchestration and the public face
 )
 

@@ -1,4 +1,4 @@
-"""Command line: ``eqscan run|scan|continue|multistart|plot|info|report|export|config|bench``
+"""Command line: ``eqscan run|scan|continue|multistart|merge|plot|info|report|export|config|bench``
 (see README.md).
 
 Errors in the input (configuration, tables, existing outputs) end the program with exit
@@ -56,13 +56,62 @@ def _cmd_run(args, stages=None) -> int:
         return _dry_run(config, tree, origin, sweeps, stages)
     limits = Limits(max_memory_bytes=args.max_memory_gib and args.max_memory_gib * GIB,
                     max_disk_bytes=args.max_disk_gib and args.max_disk_gib * GIB)
+    if args.shard:
+        return _cmd_share(args, config, out, stages, sweeps, tree, origin)
     check_output_target(out, args.overwrite)      # before the log file is opened beside it
     _start_logging(args, out)
-    path = run_study(config, out, limits=limits, stages=stages, sweeps=sweeps, base_tree=tree,
-                     origin=origin,
-                     overwrite=args.overwrite, resume=args.resume, quiet=args.quiet,
-                     seeds=getattr(args, "seeds", None),
-                     branches_file=getattr(args, "branches", None))
+    from eqscan.study import default_execution
+    execution = default_execution(config)
+    executor = _executor(args) or execution.executor
+    execution.executor = executor
+    try:
+        path = run_study(config, out, limits=limits, stages=stages, sweeps=sweeps,
+                         base_tree=tree, origin=origin,
+                         overwrite=args.overwrite, resume=args.resume, quiet=args.quiet,
+                         seeds=getattr(args, "seeds", None),
+                         branches_file=getattr(args, "branches", None), execution=execution)
+    finally:
+        getattr(executor, "shutdown", lambda: None)()
+    return _finish(args, path)
+
+
+def _executor(args):
+    """The Ray executor of ``--executor ray`` (None: the local default)."""
+    if args.executor != "ray":
+        return None
+    from eqscan.io.executor import RayExecutor
+    return RayExecutor(args.address, num_cpus=args.task_cpus, num_gpus=args.task_gpus,
+                       max_retries=args.max_retries)
+
+
+def _cmd_share(args, config, out, stages, sweeps, tree, origin) -> int:
+    """``--shard I/N``: this share of the units into its store; ``eqscan merge`` finishes."""
+    from eqscan.io.executor import Share
+    from eqscan.shards import run_share
+    try:
+        share = Share.parse(args.shard)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    executor = _executor(args)
+    try:
+        path = run_share(config, out, share, stages=stages, sweeps=sweeps, base_tree=tree,
+                         origin=origin, resume=args.resume, quiet=args.quiet, executor=executor)
+    finally:
+        getattr(executor, "shutdown", lambda: None)()
+    if not args.quiet:
+        print(f"wrote share {share.name} to {path}; assemble with eqscan merge", file=sys.stderr)
+    return 0
+
+
+def _cmd_merge(args) -> int:
+    """``eqscan merge SHARE... -o OUT``: the shares' chunks into the finished study."""
+    from eqscan.shards import merge_shares
+    path = merge_shares(args.shares, args.output, overwrite=args.overwrite, quiet=args.quiet)
+    return _finish(args, path)
+
+
+def _finish(args, path: Path) -> int:
+    """After a study: say so, draw its figures, print its summary."""
     if not args.quiet:
         print(f"wrote {path}", file=sys.stderr)
     if not getattr(args, "no_figures", False):
@@ -139,7 +188,26 @@ def _study_parser(sub, name: str, help_text: str):
     p.add_argument("--max-disk-gib", type=float, metavar="GIB",
                    help="refuse a study estimated to need more disk (default: the free space)")
     _add_run_conveniences(p)
+    _add_execution_options(p)
     return p
+
+
+def _add_execution_options(p) -> None:
+    """Where the checkpoint units run: here, a Ray cluster, or one static share."""
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local: this process and its devices ([execution] devices); ray: "
+                        "each unit a Ray task (pip install \"eqscan[ray]\")")
+    p.add_argument("--address", metavar="ADDR",
+                   help="Ray cluster to join (host:port, or auto); default: start one here")
+    p.add_argument("--task-cpus", type=float, default=1.0, metavar="N",
+                   help="CPUs each Ray task declares (default 1)")
+    p.add_argument("--task-gpus", type=float, default=0.0, metavar="N",
+                   help="GPUs each Ray task declares (default 0; 1 on a GPU cluster)")
+    p.add_argument("--max-retries", type=int, default=3, metavar="N",
+                   help="times a Ray task is retried when its worker dies (default 3)")
+    p.add_argument("--shard", metavar="I/N",
+                   help="compute only share I of N (0 <= I < N) of the units into "
+                        "OUT.shard-I-of-N; assemble the N shares with eqscan merge")
 
 
 def _add_run_conveniences(p) -> None:
@@ -269,6 +337,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="everything as JSON (attributes, tables)")
     p.set_defaults(func=lambda a: _cmd_info_json(a) if a.json else _cmd_info(a))
     _add_share_commands(sub)
+    p = sub.add_parser("merge", help="assemble the --shard stores of one run into its file")
+    p.add_argument("shares", nargs="+", metavar="SHARD", help="OUT.shard-I-of-N directories")
+    p.add_argument("-o", "--output", required=True, help="result file")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing result file")
+    p.add_argument("--figures", metavar="DIR", help="figure folder (default <output>_figures)")
+    p.add_argument("--no-figures", action="store_true", help="do not draw figures")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+    p.set_defaults(func=_cmd_merge)
     return parser
 
 

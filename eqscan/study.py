@@ -16,10 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from eqscan._cache import cached, fit_key
+from eqscan._devices import ExecutionSettings, local_devices
 from eqscan._settings import settings_to_dict
 from eqscan.config.loader import _field_at, build_config, config_to_toml, sweep_points
 from eqscan.config.schema import AeroSettings, StudyConfig
 from eqscan.io.checkpoint import ChunkStore, partial_path, run_chunks
+from eqscan.io.executor import Execution, LocalExecutor
 from eqscan.io.hdf5 import atomic_h5, write_config
 from eqscan.io.lock import OutputError, OutputLock, check_output_target, remove_stale_temporaries
 from eqscan.io.result_check import check_result_file, reading
@@ -39,6 +41,7 @@ from eqscan.model.aero import build_aero
 from eqscan.model.tables import load_tables
 from eqscan.progress import Progress
 from eqscan.scan.driver import ScanJob
+from eqscan.units import MultistartUnits, ScanUnits
 
 
 @dataclasses.dataclass
@@ -91,27 +94,30 @@ def _aero_for(config: StudyConfig, cache: dict):
 
 
 def run_scan_stage(cases: list[Case], store: ChunkStore, resume: bool, quiet: bool,
-                   aero_cache: dict) -> dict:
-    """Scan every case (checkpointed per α-block); stack the results over the cases."""
+                   aero_cache: dict, execution: Execution | None = None) -> dict | None:
+    """Scan every case (checkpointed per α-block); stack the results over the cases.
+    ``execution`` computes the blocks (default: here, one after another); a ``--shard``
+    run computes its share of them and returns None."""
+    execution = execution or Execution()
     results = []
     for n, case in enumerate(cases):
-        _, aero = _aero_for(case.config, aero_cache)
+        tables, aero = _aero_for(case.config, aero_cache)
         job = ScanJob(aero, case.config.aircraft, case.config.controls.vectors(),
                       case.config.scan)
         label = "scan" if len(cases) == 1 else f"scan {n + 1}/{len(cases)}"
         prog = Progress(job.n_blocks, label, quiet=quiet, unit="blocks")
-        blocks = run_chunks(f"scan{n:04d}", job.n_blocks, _flatten_block(job), store, resume, prog)
+        stage = f"scan{n:04d}"
+        units = ScanUnits(case.config, _tables_dir(tables), tables.sha256, job)
+        blocks = run_chunks(stage, job.n_blocks, units, store, resume, prog,
+                            executor=execution.executor, only=execution.take(stage, job.n_blocks))
         prog.close()
-        results.append(job.finish([_unflatten_block(b) for b in blocks]))
-    return _stack_cases(cases, results)
+        if execution.share is None:
+            results.append(job.finish([_unflatten_block(b) for b in blocks]))
+    return None if execution.share is not None else _stack_cases(cases, results)
 
 
-def _flatten_block(job: ScanJob):
-    def compute(i):
-        out = job.compute_block(i)
-        return {**{f"cand_{k}": v for k, v in out["candidates"].items()},
-                **{f"field_{k}": v for k, v in out["fields"].items()}}
-    return compute
+def _tables_dir(tables) -> str:
+    return str(Path(tables.directory).resolve())
 
 
 def _unflatten_block(flat: dict) -> dict:
@@ -189,27 +195,35 @@ def run_parameter_stage(runs, preflighted, cases, seeds, branches, multistart, q
 
 
 def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkStore,
-                         resume: bool, quiet: bool, aero_cache: dict) -> list[tuple]:
+                         resume: bool, quiet: bool, aero_cache: dict,
+                         execution: Execution | None = None) -> list[tuple] | None:
     """The 6-D multistart for every case (control vector of every sweep point), each
     checkpointed per chunk of starts; cross-checked against this run's branches of the same
-    case. Returns [(case index, result, cross-check or None)]."""
+    case. Returns [(case index, result, cross-check or None)]; a ``--shard`` run computes
+    its share of the chunks and returns None."""
+    execution = execution or Execution()
     out = []
     several = sum(len(c.config.controls.vectors()) for c in cases) > 1   # labels carry "c<i>-"
     for n, case in enumerate(cases):
         config = case.config
-        _, aero = _aero_for(config, aero_cache)
+        tables, aero = _aero_for(config, aero_cache)
         for k, u in enumerate(config.controls.vectors()):
             index = n * len(config.controls.vectors()) + k
-            job = multistart_job(aero, config.aircraft, u, config.multistart)
+            job = multistart_job(aero, config.aircraft, u, config.multistart,
+                                 devices=local_devices(config.execution.devices))
             prog = Progress(job.n_blocks, f"multistart case {index}" if several else "multistart",
                             quiet=quiet, unit="chunks")
-            blocks = run_chunks(f"multistart{index:04d}", job.n_blocks, job.compute_block, store,
-                                resume, prog)
+            stage = f"multistart{index:04d}"
+            units = MultistartUnits(config, k, _tables_dir(tables), tables.sha256, job)
+            blocks = run_chunks(stage, job.n_blocks, units, store, resume, prog,
+                                executor=execution.executor, only=execution.take(stage, job.n_blocks))
             prog.close()
+            if execution.share is not None:
+                continue
             result = job.finish(blocks)
             out.append((index, result, crosscheck_case(result, branches, index, several,
                                                        aero, config, u)))
-    return out
+    return None if execution.share is not None else out
 
 
 def crosscheck_case(result, branches, index, prefixed, aero, config, u):
@@ -248,14 +262,16 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
               sweeps: list[tuple[str, tuple]] = (), base_tree: dict | None = None,
               origin: str = "configuration", overwrite: bool = False, resume: bool = False,
               quiet: bool = False, seeds: str | Path | None = None,
-              branches_file: str | Path | None = None, limits: Limits | None = None) -> Path:
+              branches_file: str | Path | None = None, limits: Limits | None = None,
+              execution: Execution | None = None) -> Path:
     """Run ``stages`` (default: config.stages) and write ``out_path`` atomically.
 
     The continuation starts from this run's scan, or, without a scan stage, from the
     equilibria of the scan file ``seeds``. The multistart is cross-checked against this
     run's branches, or those of ``branches_file``. ``sweeps`` are ``(key, values)`` pairs
     (first outermost) applied to ``base_tree`` (the configuration as read from ``origin``);
-    ``limits`` bound the estimated memory and disk (:mod:`eqscan.limits`).
+    ``limits`` bound the estimated memory and disk (:mod:`eqscan.limits`); ``execution``
+    computes the checkpoint units (default: :func:`default_execution`).
 
     Before any work: the output is checked (not a directory, writable, free space for the
     estimate of :mod:`eqscan.limits`), its lock taken (:class:`~eqscan.io.lock.OutputLock`,
@@ -268,14 +284,31 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
         remove_stale_temporaries(out_path, quiet)
         return _run_locked(config, out_path, stages=stages, sweeps=sweeps, base_tree=base_tree,
                            origin=origin, overwrite=overwrite, resume=resume, quiet=quiet,
-                           seeds=seeds, branches_file=branches_file, limits=limits or Limits())
+                           seeds=seeds, branches_file=branches_file, limits=limits or Limits(),
+                           execution=execution or default_execution(config))
+
+
+def default_execution(config: StudyConfig) -> Execution:
+    """Units computed in this process, the scan's blocks spread over the local devices of
+    ``[execution] devices`` (:mod:`eqscan._devices`)."""
+    return Execution(LocalExecutor(local_devices(config.execution.devices)))
+
+
+def study_store(path: Path, config: StudyConfig, sweeps, table_hashes) -> ChunkStore:
+    """The checkpoint store of a study at ``path``. Its fingerprint covers the resolved
+    configuration less ``[execution]`` (which does not change a result), the sweeps and
+    the table hashes, so chunks computed anywhere with the same inputs are interchangeable."""
+    fingerprinted = dataclasses.replace(config, execution=ExecutionSettings())
+    return ChunkStore(path, config=config_to_toml(fingerprinted) + repr(list(sweeps))
+                      + repr(table_hashes))
 
 
 def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] | None = None,
                 sweeps: list[tuple[str, tuple]] = (), base_tree: dict | None = None,
                 origin: str = "configuration", overwrite: bool = False, resume: bool = False,
                 quiet: bool = False, seeds: str | Path | None = None,
-                branches_file: str | Path | None = None, limits: Limits = Limits()) -> Path:
+                branches_file: str | Path | None = None, limits: Limits = Limits(),
+                execution: Execution | None = None) -> Path:
     if out_path.exists() and not overwrite:
         raise FileExistsError(f"{out_path} exists; pass --overwrite to replace it")
     stages = tuple(config.stages if stages is None else stages)
@@ -291,8 +324,7 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
         check_result_file(branches_file, "branches")
     aero_cache: dict = {}
     table_hashes = sorted({_aero_for(c.config, aero_cache)[0].sha256 for c in cases})
-    store = ChunkStore(partial_path(out_path), config=config_to_toml(config)
-                       + repr(list(sweeps)) + repr(table_hashes))
+    store = study_store(partial_path(out_path), config, sweeps, table_hashes)
     t0 = time.perf_counter()
     log.info("%s: stages %s, %d sweep point(s), resume=%s", out_path, ",".join(stages),
              len(cases), resume)
@@ -305,7 +337,8 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
                                 "stage too, or pass --seeds SCAN.h5")
     preflighted = preflight(runs, _problem_for(config, aero_cache),
                             config.controls.vectors()[0]) if runs else {}
-    scan = run_scan_stage(cases, store, resume, quiet, aero_cache) if "scan" in stages else None
+    scan = (run_scan_stage(cases, store, resume, quiet, aero_cache, execution)
+            if "scan" in stages else None)
     if scan is not None:
         log.info("scan: %d equilibria (%.1f s)", len(scan["equilibria"]["root"]),
                  time.perf_counter() - t0)
@@ -331,7 +364,8 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
         if reference is None and branches_file is not None:
             with reading(branches_file):
                 reference = branches_from_file(branches_file)
-        multistart = run_multistart_stage(cases, reference, store, resume, quiet, aero_cache)
+        multistart = run_multistart_stage(cases, reference, store, resume, quiet, aero_cache,
+                                          execution)
         log.info("multistart: %d case(s) (%.1f s)", len(multistart), time.perf_counter() - t0)
     if "continuation" in stages:
         late = [r for r in runs if needs_this_run(r[1], "multistart")]

@@ -12,6 +12,7 @@ import itertools
 
 import numpy as np
 
+from eqscan._devices import ExecutionSettings
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.continuation.aircraft_bifurcation import AircraftBifurcationSettings
 from eqscan.continuation.equilibrium import EquilibriumContinuationSettings
@@ -76,6 +77,7 @@ class StudyConfig:
     multistart: MultistartSettings = dataclasses.field(default_factory=MultistartSettings)
     bifurcation: AircraftBifurcationSettings = dataclasses.field(
         default_factory=AircraftBifurcationSettings)
+    execution: ExecutionSettings = dataclasses.field(default_factory=ExecutionSettings)
 
     def __post_init__(self):
         check_settings(self)

@@ -26,7 +26,7 @@ import json
 import os
 import re
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -273,34 +273,43 @@ def _rmdir_quietly(d: Path) -> None:
 
 
 def run_chunks(stage: str, n_chunks: int, compute: Callable[[int], Mapping[str, Any]],
-               store: ChunkStore, resume: bool, progress: Any = None) -> list[dict[str, Any]]:
+               store: ChunkStore, resume: bool, progress: Any = None, *, executor: Any = None,
+               only: Collection[int] | None = None) -> list[dict[str, Any] | None]:
     """Run ``compute(i)`` for every chunk not yet in ``store``; return all chunks in order.
 
     Each result is saved as soon as it is computed, so an interrupted run resumes where it
     stopped. ``progress`` is a :class:`~eqscan.progress.Progress` (resumed chunks are then
     kept out of the rate) or any ``progress(done, total)`` callback. Results are numpy
     arrays whether computed now or loaded, so a resumed run returns the same as a fresh one.
+    ``executor`` (:mod:`eqscan.io.executor`; default: one after another here) computes the
+    missing chunks, in any order; ``only`` restricts the run to those chunk indices (a
+    ``--shard`` run), the others are returned as None.
     """
-    n_done = store.begin(stage, n_chunks, resume=resume)
+    wanted = range(n_chunks) if only is None else sorted(only)
+    store.begin(stage, n_chunks, resume=resume)
+    results: list[dict[str, Any] | None] = [None] * n_chunks
+    todo = []
+    for i in wanted:
+        results[i] = store.load_verified(stage, i)
+        if results[i] is None:
+            todo.append(i)
+    total = len(wanted)
+    n_done = total - len(todo)
     report = progress.as_callback() if hasattr(progress, "as_callback") else progress
     if hasattr(progress, "resumed"):
-        progress.total = n_chunks
+        progress.total = total
         progress.resumed(n_done)
     elif report is not None and n_done:
-        report(n_done, n_chunks)
-    results, count = [], n_done
-    for i in range(n_chunks):
-        raise_if_signalled()            # a SIGINT/SIGTERM swallowed inside a callback
-        data = store.load_verified(stage, i)
-        if data is not None:
-            results.append(data)
-            continue
-        arrays = compute(i)
+        report(n_done, total)
+    raise_if_signalled()                # a SIGINT/SIGTERM swallowed inside a callback
+    units = (executor.map(compute, todo, stage, store.fingerprint(stage, n_chunks))
+             if executor is not None else ((i, compute(i)) for i in todo))
+    for count, (i, arrays) in enumerate(units, start=n_done + 1):
         if not isinstance(arrays, Mapping):
             raise TypeError(f"stage {stage!r}: compute({i}) must return a dict of arrays, "
                             f"got {type(arrays).__name__}")
-        results.append(store.save(stage, i, arrays))
-        count += 1
+        results[i] = store.save(stage, i, arrays)
         if report is not None:
-            report(count, n_chunks)
+            report(count, total)
+        raise_if_signalled()
     return results

@@ -33,6 +33,7 @@ from eqscan.multistart import equilibrium as eq
 from eqscan.multistart.cluster import cluster_states, is_symmetric
 from eqscan.multistart.starts import MultistartGrid, StartChunks, grid_starts, sobol_starts
 from eqscan.solve.batched import BatchSettings, solve_batch
+from eqscan.solve.sharded import solve_batch_on_devices
 from eqscan.solve.status import Status, status_counts
 
 
@@ -168,11 +169,14 @@ class MultistartJob:
     ``settings.chunk_size``; each block is one ``solve_batch`` call on the same compiled
     pool, with ``starts``, ``x``, ``status``, ``iterations`` and ``residual`` per start.
     ``describe(out)``, when given, adds model-specific columns to the finished result.
+    With several ``devices`` each chunk is split over them, one pool each
+    (:func:`eqscan.solve.sharded.solve_batch_on_devices`: the same bits as one device).
     """
 
     def __init__(self, system: System, starts, settings: MultistartSettings,
-                 describe: Callable[[dict], None] | None = None):
+                 describe: Callable[[dict], None] | None = None, devices=()):
         self.system, self.settings, self.describe = system, settings, describe
+        self.devices = list(devices)
         self.source = _as_chunks(starts, settings.chunk_size)
         if self.source.chunk != settings.chunk_size and isinstance(starts, StartChunks):
             raise ValueError(f"MultistartJob: starts come in chunks of {self.source.chunk}, "
@@ -192,9 +196,10 @@ class MultistartJob:
                                       next(iter(_as_chunks(self.source, 1)))[0])
             self._t0 = time.perf_counter()
         s = self._cursor.get(i)
-        r = solve_batch(self.system.residual, self.system.to_unknowns(s), self.system.args,
-                        settings=self.settings.solve, in_range=self.system.in_range,
-                        x_scale=self.system.x_scale)
+        r = solve_batch_on_devices(self.system.residual, self.system.to_unknowns(s),
+                                   self.system.args, devices=self.devices,
+                                   settings=self.settings.solve, in_range=self.system.in_range,
+                                   x_scale=self.system.x_scale)
         return {"starts": s, "x": r.x, "status": r.status, "iterations": r.iterations,
                 "residual": r.residual_norm}
 
@@ -337,7 +342,8 @@ def vmapped_loop_cost(iterations, batch: int) -> dict:
 
 # ------------------------------------------------------------------ the aircraft
 def multistart_job(aero: AeroModel, aircraft: Aircraft, controls,
-                   settings: MultistartSettings = MultistartSettings()) -> MultistartJob:
+                   settings: MultistartSettings = MultistartSettings(),
+                   devices=()) -> MultistartJob:
     """The F-16 multistart at ``controls`` (δa, δe, δr deg) and T = thrust_fraction · T_max,
     from ``settings.n_starts`` starts (module docstring), as blocks to compute.
 
@@ -346,6 +352,7 @@ def multistart_job(aero: AeroModel, aircraft: Aircraft, controls,
     in 1/t̂ at each equilibrium's own speed and ``eig_per_s`` (1/s), ``n_unstable``,
     ``stable``, the residuals of ``eom.rhs`` (``residual_rhs``: max over the ten rows), and
     the run's constants (``thrust_N``, ``reference_speed_mps``, ``controls_deg``).
+    ``devices``: local devices to split each chunk over (:class:`MultistartJob`).
     """
     controls_deg = np.asarray(controls, dtype=float).reshape(3)
     system = aircraft_system(aero, aircraft, controls_deg, settings)
@@ -359,7 +366,8 @@ def multistart_job(aero: AeroModel, aircraft: Aircraft, controls,
                    reference_speed_mps=settings.reference_speed_mps, settings=settings,
                    start_names=tuple(eq.START_NAMES), start_units=eq.START_UNITS)
 
-    return MultistartJob(system, settings.starts(chunk=settings.chunk_size), settings, describe)
+    return MultistartJob(system, settings.starts(chunk=settings.chunk_size), settings, describe,
+                         devices)
 
 
 def run_multistart(aero: AeroModel, aircraft: Aircraft, controls, settings: MultistartSettings
