@@ -24,7 +24,9 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from typing import Any
@@ -32,7 +34,7 @@ from typing import Any
 from eqscan._settings import ConfigError
 from eqscan.io.checkpoint import CheckpointError, _to_numpy, chunk_checksum
 
-RAY_MIN_VERSION = "2.40"           # the lowest Ray this executor is tested with
+RAY_MIN_VERSION = "2.61"           # the Ray this executor is tested with (pyproject: ray extra)
 _SHARE_RE = re.compile(r"^\s*(\d+)\s*/\s*(\d+)\s*$")
 
 
@@ -98,6 +100,9 @@ class RayExecutor:
         self._started = False
 
     def connect(self):
+        if self.address is None and "ray" not in sys.modules:
+            # a private one-node cluster: every Ray server on 127.0.0.1 (read at import)
+            os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
         ray = import_ray()
         if not ray.is_initialized():
             ray.init(address=self.address, include_dashboard=False, log_to_driver=False,
