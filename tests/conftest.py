@@ -44,3 +44,17 @@ def aircraft():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def tiny_study(tmp_path_factory):
+    """(config, file) of the tiny scan + multistart study of tests/_distributed.py, run once
+    in this process: the single-process reference of the executor and share tests."""
+    import tomllib
+
+    from eqscan.config.loader import build_config
+    from eqscan.config.schema import StudyConfig
+    from eqscan.study import run_study
+    from _distributed import TINY_STUDY
+    config = build_config(StudyConfig, tomllib.loads(TINY_STUDY))
+    return config, run_study(config, tmp_path_factory.mktemp("tiny_study") / "one.h5", quiet=True)

@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -18,8 +17,6 @@ LOOPBACK = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
 os.environ.update(LOOPBACK)
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install \"eqscan[ray]\")")
 
-from eqscan.config.loader import build_config
-from eqscan.config.schema import StudyConfig
 from eqscan.io.executor import Execution, RayExecutor
 from eqscan.study import run_study
 from _distributed import TINY_STUDY, assert_same_file
@@ -41,10 +38,8 @@ def cluster():
 
 
 @pytest.fixture(scope="module")
-def single(tmp_path_factory):
-    d = tmp_path_factory.mktemp("ray")
-    config = build_config(StudyConfig, tomllib.loads(TINY_STUDY))
-    return config, run_study(config, d / "one.h5", quiet=True), d
+def single(tmp_path_factory, tiny_study):
+    return (*tiny_study, tmp_path_factory.mktemp("ray"))
 
 
 class KillOnce:

@@ -3,27 +3,22 @@ single-process file dataset by dataset; a missing, duplicated or incomplete shar
 named and refused (exit status 2)."""
 
 import shutil
-import tomllib
 
 import pytest
 
 from eqscan import cli
-from eqscan.config.loader import build_config
-from eqscan.config.schema import StudyConfig
 from eqscan.io.executor import Share
-from eqscan.shards import ShareError, merge_shares, run_share, share_path
-from eqscan.study import run_study
-from _distributed import TINY_STUDY, assert_same_file
+from eqscan.shards import ShareError, merge_shares, run_share
+from _distributed import assert_same_file
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(tmp_path_factory, tiny_study):
     """The single-process file and the three shares of the same study."""
     d = tmp_path_factory.mktemp("shards")
-    config = build_config(StudyConfig, tomllib.loads(TINY_STUDY))
-    one = run_study(config, d / "one.h5", quiet=True)
+    config, one = tiny_study
     shares = [run_share(config, d / "sharded.h5", Share(i, 3), quiet=True) for i in range(3)]
     return d, one, shares
 
