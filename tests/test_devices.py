@@ -16,6 +16,8 @@ pytestmark = pytest.mark.slow
 SCRIPT = r'''
 import tomllib
 import jax
+from eqscan.cli import enable_compilation_cache
+enable_compilation_cache()              # the session's cache ($EQSCAN_JAX_CACHE of conftest)
 import numpy as np
 from eqscan._devices import local_devices, on_devices
 from eqscan.config.loader import build_config
