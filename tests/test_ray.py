@@ -17,6 +17,7 @@ LOOPBACK = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
 os.environ.update(LOOPBACK)
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install \"eqscan[ray]\")")
 
+from eqscan.io.checkpoint import CheckpointError
 from eqscan.io.executor import Execution, RayExecutor
 from eqscan.study import run_study
 from _distributed import TINY_STUDY, assert_same_file
@@ -61,8 +62,8 @@ class KillOnce:
 class KillingExecutor(RayExecutor):
     """Ray executor whose scan's unit 2 kills its worker on the first attempt."""
 
-    def __init__(self, marker):
-        super().__init__(max_retries=2)
+    def __init__(self, marker, max_retries=2):
+        super().__init__(max_retries=max_retries)
         self.marker = marker
 
     def map(self, compute, todo, stage="", fingerprint=""):
@@ -86,6 +87,15 @@ def test_a_killed_worker_is_retried_and_the_file_is_the_same(cluster, single):
     with pytest.raises(ProcessLookupError):          # that worker really died
         os.kill(int(marker.read_text()), 0)
     assert_same_file(one, out)
+
+
+def test_a_worker_lost_beyond_max_retries_is_one_error(cluster, single):
+    config, _, d = single
+    with pytest.raises(CheckpointError, match=r"stage 'scan0000' unit 2: \w+Error \(tried 1 "
+                                              r"times\); the finished units are kept"):
+        run_study(config, d / "lost.h5", quiet=True,
+                  execution=Execution(KillingExecutor(d / "lost.pid", max_retries=0)))
+    assert (d / "lost.h5.partial" / "scan0000").is_dir() and not (d / "lost.h5").exists()
 
 
 def test_a_killed_driver_resumes_to_the_same_file(cluster, single, tmp_path):

@@ -136,7 +136,7 @@ class RayExecutor:
                 pending[task.remote(ref, i, stage, fingerprint)] = i
             ready, _ = ray.wait(list(pending), num_returns=1)
             i = pending.pop(ready[0])
-            data, sha = ray.get(ready[0])
+            data, sha = self._get(ray, ready[0], stage, i)
             if chunk_checksum(stage, i, fingerprint, data) != sha:
                 if i in resent:
                     raise CheckpointError(f"stage {stage!r} unit {i}: its arrays arrived "
@@ -145,6 +145,19 @@ class RayExecutor:
                 queue.append(i)
                 continue
             yield i, data
+
+
+    def _get(self, ray, ref, stage: str, i: int):
+        """The unit's result; an error raised by the unit itself passes as it is, a worker
+        lost more often than ``max_retries`` becomes one :class:`CheckpointError`."""
+        try:
+            return ray.get(ref)
+        except ray.exceptions.RayTaskError:
+            raise
+        except ray.exceptions.RayError as exc:
+            raise CheckpointError(f"stage {stage!r} unit {i}: {type(exc).__name__} (tried "
+                                  f"{self.max_retries + 1} times); the finished units are "
+                                  f"kept, rerun with --resume") from None
 
 
 @dataclasses.dataclass(frozen=True)
