@@ -25,6 +25,7 @@ class CaseGroup:
     controls: list[np.ndarray]
     aero: object
     job: CasesJob
+    members: list[tuple]        # (config, k) of each case: what rebuilds the job elsewhere
 
 
 def _job_key(config) -> tuple:
@@ -33,25 +34,35 @@ def _job_key(config) -> tuple:
     return config.aero, dataclasses.replace(config.multistart, thrust_fraction=0.0)
 
 
-def multistart_groups(configs: list, aero_for: Callable) -> list[CaseGroup]:
+def group_job(members: list[tuple], aero, devices=()) -> CasesJob:
+    """The one job of ``members`` (``(config, k)``: control vector k of a sweep point's
+    configuration, all with one :func:`_job_key`), each a case of one lane pool."""
+    cfgs = [cfg for cfg, _ in members]
+    u = [cfg.controls.vectors()[k] for cfg, k in members]
+    base = cfgs[0].aircraft
+    differ = [f.name for f in dataclasses.fields(base)
+              if any(getattr(c.aircraft, f.name) != getattr(base, f.name) for c in cfgs)]
+    cases = Cases(np.array(u), [c.multistart.thrust_fraction for c in cfgs],
+                  {name: [getattr(c.aircraft, name) for c in cfgs] for name in differ})
+    return multistart_cases_job(aero, base, cases, cfgs[0].multistart, devices)
+
+
+def multistart_groups(configs: list, aero_for: Callable, devices_for: Callable = lambda c: ()
+                      ) -> list[CaseGroup]:
     """Group the sweep points' configurations (``configs``, C order) into jobs;
-    ``aero_for(config)`` gives the fitted model."""
-    flat = [(cfg, u) for cfg in configs for u in cfg.controls.vectors()]
+    ``aero_for(config)`` gives the fitted model, ``devices_for(config)`` the local devices
+    to split each chunk over."""
+    flat = [(cfg, k) for cfg in configs for k in range(len(cfg.controls.vectors()))]
     groups: dict[tuple, list[int]] = {}
     for i, (cfg, _) in enumerate(flat):
         groups.setdefault(_job_key(cfg), []).append(i)
     out = []
     for indices in groups.values():
-        cfgs = [flat[i][0] for i in indices]
-        u = [flat[i][1] for i in indices]
-        base = cfgs[0].aircraft
-        differ = [f.name for f in dataclasses.fields(base)
-                  if any(getattr(c.aircraft, f.name) != getattr(base, f.name) for c in cfgs)]
-        cases = Cases(np.array(u), [c.multistart.thrust_fraction for c in cfgs],
-                      {name: [getattr(c.aircraft, name) for c in cfgs] for name in differ})
-        aero = aero_for(cfgs[0])
-        out.append(CaseGroup(indices, cfgs, u, aero,
-                             multistart_cases_job(aero, base, cases, cfgs[0].multistart)))
+        members = [flat[i] for i in indices]
+        aero = aero_for(members[0][0])
+        out.append(CaseGroup(indices, [cfg for cfg, _ in members],
+                             [cfg.controls.vectors()[k] for cfg, k in members], aero,
+                             group_job(members, aero, devices_for(members[0][0])), members))
     return out
 
 

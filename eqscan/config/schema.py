@@ -12,6 +12,7 @@ import itertools
 
 import numpy as np
 
+from eqscan._devices import ExecutionSettings
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.certify.run import CertifySettings
 from eqscan.atlas.settings import AtlasSettings
@@ -84,6 +85,7 @@ class StudyConfig:
     census: CensusSettings = dataclasses.field(default_factory=CensusSettings)
     certify: CertifySettings = dataclasses.field(default_factory=CertifySettings)
     atlas: AtlasSettings = dataclasses.field(default_factory=AtlasSettings)
+    execution: ExecutionSettings = dataclasses.field(default_factory=ExecutionSettings)
 
     def __post_init__(self):
         check_settings(self)

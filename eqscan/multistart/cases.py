@@ -154,12 +154,14 @@ class CasesJob:
 
 
 def multistart_cases_job(aero: AeroModel, aircraft: Aircraft, cases: Cases,
-                         settings: MultistartSettings = MultistartSettings()) -> CasesJob:
+                         settings: MultistartSettings = MultistartSettings(),
+                         devices=()) -> CasesJob:
     """Every case of ``cases`` from the same ``settings.n_starts`` starts, in one lane pool.
 
     ``settings.thrust_fraction`` is replaced by each case's; each case's result holds that
     case's ``settings``, ``controls_deg``, ``thrust_N`` and (with aircraft overrides) the
-    values of its own aircraft (``T_max_N``, eigenvalues at its density, …).
+    values of its own aircraft (``T_max_N``, eigenvalues at its density, …). ``devices``:
+    local devices to split each chunk over (:class:`~eqscan.multistart.run.MultistartJob`).
     """
     V_ref = settings.reference_speed_mps
     planes = [cases.aircraft_at(aircraft, k) for k in range(cases.size)]
@@ -172,5 +174,6 @@ def multistart_cases_job(aero: AeroModel, aircraft: Aircraft, cases: Cases,
     def describe(out: dict, k: int) -> None:
         describe_case(out, aero, planes[k], cases.controls_deg[k].copy(), per_case[k])
 
-    job = MultistartJob(systems, settings.starts(chunk=settings.chunk_size), settings, describe)
+    job = MultistartJob(systems, settings.starts(chunk=settings.chunk_size), settings, describe,
+                        devices)
     return CasesJob(job, cases)

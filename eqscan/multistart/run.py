@@ -36,6 +36,7 @@ from eqscan.multistart.cluster import cluster_states, is_symmetric
 from eqscan.multistart.deflation import DeflationSettings
 from eqscan.multistart.starts import MultistartGrid, StartChunks, grid_starts, sobol_starts
 from eqscan.solve.batched import BatchSettings, solve_batch
+from eqscan.solve.sharded import solve_batch_on_devices
 from eqscan.solve.status import Status, status_counts
 
 
@@ -123,13 +124,15 @@ class System:
     case_args: tuple = ()
     case: int = 0
 
-    def solve(self, x0, settings: BatchSettings, case=None):
+    def solve(self, x0, settings: BatchSettings, case=None, devices=()):
         """:func:`solve_batch` from unknowns ``x0`` (N, n); ``case`` (N,) defaults to this
-        system's case for every start."""
+        system's case for every start; split over ``devices`` when several are given
+        (:func:`~eqscan.solve.sharded.solve_batch_on_devices`, the same bits)."""
         case = np.full(len(x0), self.case) if case is None else case
-        return solve_batch(self.residual, x0, self.args, settings=settings,
-                           in_range=self.in_range, x_scale=self.x_scale,
-                           case_args=self.case_args, case=case)
+        return solve_batch_on_devices(self.residual, x0, self.args, devices=devices,
+                                      settings=settings, in_range=self.in_range,
+                                      x_scale=self.x_scale, case_args=self.case_args,
+                                      case=case)
 
 
 def aircraft_system(aero: AeroModel, aircraft: Aircraft, controls_deg,
@@ -180,14 +183,17 @@ class MultistartJob:
     the case-major sequence of the C·N (case, start) pairs. Each block is one
     ``solve_batch`` call with ``starts``, ``x``, ``status``, ``iterations``, ``residual``
     and ``case`` (position in the list) per pair. ``describe(out, k)``, when given, adds
-    model-specific columns to case k's finished result.
+    model-specific columns to case k's finished result. With several ``devices`` each
+    chunk is split over them, one pool each
+    (:func:`eqscan.solve.sharded.solve_batch_on_devices`: the same bits as one device).
     """
 
     def __init__(self, system: System | list[System], starts, settings: MultistartSettings,
-                 describe: Callable[[dict, int], None] | None = None):
+                 describe: Callable[[dict, int], None] | None = None, devices=()):
         self.systems = [system] if isinstance(system, System) else list(system)
         self.system, self.settings, self.describe = self.systems[0], settings, describe
         _check_family(self.systems)
+        self.devices = list(devices)
         self.source = _as_chunks(starts, settings.chunk_size)
         if self.source.chunk != settings.chunk_size and isinstance(starts, StartChunks):
             raise ValueError(f"MultistartJob: starts come in chunks of {self.source.chunk}, "
@@ -215,7 +221,8 @@ class MultistartJob:
             x0.append(self.systems[k].to_unknowns(starts[-1]))
             case.append(np.full(b - a, self.systems[k].case))
             pos.append(np.full(b - a, k))
-        r = self.system.solve(np.concatenate(x0), self.settings.solve, np.concatenate(case))
+        r = self.system.solve(np.concatenate(x0), self.settings.solve, np.concatenate(case),
+                              devices=self.devices)
         return {"starts": np.concatenate(starts), "x": r.x, "status": r.status,
                 "iterations": r.iterations, "residual": r.residual_norm,
                 "case": np.concatenate(pos)}
@@ -393,7 +400,8 @@ def vmapped_loop_cost(iterations, batch: int) -> dict:
 
 # ------------------------------------------------------------------ the aircraft
 def multistart_job(aero: AeroModel, aircraft: Aircraft, controls,
-                   settings: MultistartSettings = MultistartSettings()) -> MultistartJob:
+                   settings: MultistartSettings = MultistartSettings(),
+                   devices=()) -> MultistartJob:
     """The F-16 multistart at ``controls`` (δa, δe, δr deg) and T = thrust_fraction · T_max,
     from ``settings.n_starts`` starts (module docstring), as blocks to compute.
 
@@ -402,10 +410,11 @@ def multistart_job(aero: AeroModel, aircraft: Aircraft, controls,
     in 1/t̂ at each equilibrium's own speed and ``eig_per_s`` (1/s), ``n_unstable``,
     ``stable``, the residuals of ``eom.rhs`` (``residual_rhs``: max over the ten rows), and
     the run's constants (``thrust_N``, ``reference_speed_mps``, ``controls_deg``).
+    ``devices``: local devices to split each chunk over (:class:`MultistartJob`).
     """
     from eqscan.multistart.cases import Cases, multistart_cases_job   # cases builds on run
     cases = Cases.single(controls, settings.thrust_fraction)
-    return multistart_cases_job(aero, aircraft, cases, settings).job
+    return multistart_cases_job(aero, aircraft, cases, settings, devices).job
 
 
 def describe_case(out: dict, aero, aircraft: Aircraft, controls_deg, settings:
