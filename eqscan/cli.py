@@ -45,8 +45,12 @@ def _default_out(config_path: str) -> Path:
 
 
 def _cmd_run(args, stages=None) -> int:
-    from eqscan.study import run_study
-    config, tree, origin = _load(args)
+    from eqscan.timings import Timings, process_age_s
+    timings = Timings()
+    with timings.phase("imports + configuration") as p:
+        p.wall_s = process_age_s()      # the interpreter's start and `import eqscan.cli`
+        from eqscan.study import run_study
+        config, tree, origin = _load(args)
     if stages == ("scan", "continuation"):     # eqscan continue: scan only for scan seeds
         from eqscan.continuation_runs import needs_scan
         stages = stages if needs_scan(config.continuation) else ("continuation",)
@@ -62,18 +66,29 @@ def _cmd_run(args, stages=None) -> int:
                      origin=origin,
                      overwrite=args.overwrite, resume=args.resume, quiet=args.quiet,
                      seeds=getattr(args, "seeds", None),
-                     branches_file=getattr(args, "branches", None))
+                     branches_file=getattr(args, "branches", None), timings=timings)
     if not args.quiet:
         print(f"wrote {path}", file=sys.stderr)
     if not getattr(args, "no_figures", False):
+        _figures(path, args, timings)
+    if not args.quiet:
+        from eqscan.info import summary
+        print(summary(path))
+    if args.timings:
+        print(timings.table(), file=sys.stderr)
+    return 0
+
+
+def _figures(path: Path, args, timings) -> None:
+    """Every figure of the written file, then its ``/timings`` with the figures' row."""
+    from eqscan.io.timings_file import replace_timings
+    from eqscan.timings import COLUMNS
+    with timings.phase("figures"):
         from eqscan.plot.all import plot_all
         for png in plot_all(path, args.figures or None):
             if not args.quiet:
                 print(f"wrote {png}", file=sys.stderr)
-    if not args.quiet:
-        from eqscan.info import summary
-        print(summary(path))
-    return 0
+    replace_timings(path, timings.columns(), COLUMNS)
 
 
 def _cmd_bifurcation(args) -> int:
@@ -134,6 +149,8 @@ def _study_parser(sub, name: str, help_text: str):
     p.add_argument("--figures", metavar="DIR", help="figure folder (default <output>_figures)")
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+    p.add_argument("--timings", action="store_true",
+                   help="print the time of every phase (always stored in /timings)")
     p.add_argument("--max-memory-gib", type=float, metavar="GIB",
                    help="refuse a study estimated to need more memory (default: half the RAM)")
     p.add_argument("--max-disk-gib", type=float, metavar="GIB",

@@ -85,6 +85,7 @@ class ScanEquilibria(_Result):
     n_candidates: int
     sweep: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
     sweep_axes: Mapping[str, tuple] = dataclasses.field(default_factory=dict)
+    sweep_units: Mapping[str, str] = dataclasses.field(default_factory=dict)
     default_group = "scan"
 
     @property
@@ -95,7 +96,7 @@ class ScanEquilibria(_Result):
         return write_scan(root, self.alpha_deg, self.beta_deg, self.controls_deg,
                           dict(self.sweep), dict(self.fields), dict(self.equilibria),
                           {"step_deg": self.step_deg, "n_candidates": int(self.n_candidates)},
-                          sweep_axes=dict(self.sweep_axes))
+                          sweep_axes=dict(self.sweep_axes), sweep_units=dict(self.sweep_units))
 
     def table(self) -> dict[str, np.ndarray]:
         """The equilibria as the file's ``/scan/equilibria`` columns (names and units)."""

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,17 +28,19 @@ from eqscan.limits import MAX_CASES, Limits, check_resources, estimate
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.continuation.equilibrium import continue_from_zero_gravity, make_problem
 from eqscan.continuation_runs import needs_this_run, parameter_runs, preflight, run_continuations
-from eqscan.io.branches import write_branches
-from eqscan.io.multistart_file import write_multistart
 from eqscan.io.branches import read_branches
 from eqscan.multistart.crosscheck import crosscheck
 from eqscan.multistart.run import aircraft_system, multistart_job, refiner
-from eqscan.io.scan_file import read_seeds, write_scan
+from eqscan.io.scan_file import read_seeds
+from eqscan.io.timings_file import write_timings
 from eqscan.scan.labels import branch_label, equilibrium_labels
 from eqscan.model.aero import build_aero
 from eqscan.model.tables import load_tables
 from eqscan.progress import Progress
+from eqscan.results import Branches, Multistart, ScanEquilibria
 from eqscan.scan.driver import ScanJob
+from eqscan.timings import COLUMNS as TIMING_COLUMNS
+from eqscan.timings import Timings
 
 
 @dataclasses.dataclass
@@ -90,20 +92,71 @@ def _aero_for(config: StudyConfig, cache: dict):
     return cache[key]
 
 
+@dataclasses.dataclass(frozen=True)
+class Seeds:
+    """Zero-gravity equilibria the continuation starts from: ``controls_deg`` (cases, 3)
+    and the ``/scan/equilibria`` columns with ``y`` (N, 7) and ``label``, as read from a
+    scan file (a :class:`~eqscan.results.ScanEquilibria` has the same two attributes)."""
+
+    controls_deg: np.ndarray
+    equilibria: dict
+
+
+class CaseMultistart(NamedTuple):
+    """The multistart of one case: its flat case index, the finished job's result and the
+    cross-check against the branches (None without branches)."""
+
+    index: int
+    result: dict
+    crosscheck: dict | None
+
+    def typed(self) -> Multistart:
+        """As the public :class:`~eqscan.results.Multistart`."""
+        return Multistart(self.result, self.crosscheck)
+
+
+@dataclasses.dataclass(frozen=True)
+class StudyResult:
+    """What the stages of one run computed, each as its typed result (None or empty when
+    the stage did not run): what the result file is written from."""
+
+    scan: ScanEquilibria | None = None
+    branches: Branches | None = None
+    multistart: tuple[CaseMultistart, ...] = ()
+
+    def write(self, f) -> None:
+        """The stages' groups through the writers of :mod:`eqscan.results`; with several
+        multistart cases each goes under ``/cases/caseNNNN``."""
+        if self.scan is not None:
+            self.scan.write(f)
+        if self.branches is not None:
+            self.branches.write(f)
+        for case in self.multistart:
+            parent = f if len(self.multistart) == 1 else f.require_group(
+                f"cases/case{case.index:04d}")
+            case.typed().write(parent)
+
+
 def run_scan_stage(cases: list[Case], store: ChunkStore, resume: bool, quiet: bool,
-                   aero_cache: dict) -> dict:
-    """Scan every case (checkpointed per α-block); stack the results over the cases."""
+                   aero_cache: dict, sweeps=(), timings: Timings | None = None
+                   ) -> ScanEquilibria:
+    """Scan every case (checkpointed per α-block, then refined with the eigenvalues of each
+    equilibrium); stacked over the cases, labelled as in the file."""
+    timings = timings or Timings()
     results = []
     for n, case in enumerate(cases):
         _, aero = _aero_for(case.config, aero_cache)
         job = ScanJob(aero, case.config.aircraft, case.config.controls.vectors(),
                       case.config.scan)
         label = "scan" if len(cases) == 1 else f"scan {n + 1}/{len(cases)}"
-        prog = Progress(job.n_blocks, label, quiet=quiet, unit="blocks")
-        blocks = run_chunks(f"scan{n:04d}", job.n_blocks, _flatten_block(job), store, resume, prog)
-        prog.close()
-        results.append(job.finish([_unflatten_block(b) for b in blocks]))
-    return _stack_cases(cases, results)
+        with timings.phase("scan"):
+            prog = Progress(job.n_blocks, label, quiet=quiet, unit="blocks")
+            blocks = run_chunks(f"scan{n:04d}", job.n_blocks, _flatten_block(job), store,
+                                resume, prog)
+            prog.close()
+        with timings.phase("scan refinement + stability"):
+            results.append(job.finish([_unflatten_block(b) for b in blocks]))
+    return _stack_cases(cases, results, sweeps)
 
 
 def _flatten_block(job: ScanJob):
@@ -119,8 +172,9 @@ def _unflatten_block(flat: dict) -> dict:
             "fields": {k[6:]: v for k, v in flat.items() if k.startswith("field_")}}
 
 
-def _stack_cases(cases: list[Case], results: list) -> dict:
-    """Concatenate the cases along the control axis (case-major) with their sweep values."""
+def _stack_cases(cases: list[Case], results: list, sweeps=()) -> ScanEquilibria:
+    """Concatenate the cases along the control axis (case-major) with their sweep values
+    (``sweeps``: the (key, values) pairs the cases were expanded from)."""
     K = results[0].controls.shape[0]
     controls = np.concatenate([r.controls for r in results])
     sweep = {key: np.repeat([c.sweep_values[key] for c in cases], K)
@@ -136,23 +190,25 @@ def _stack_cases(cases: list[Case], results: list) -> dict:
             eq[k] = np.concatenate([r.equilibria[k] + n * K for n, r in enumerate(results)])
         else:
             eq[k] = np.concatenate([r.equilibria[k] for r in results])
-    return dict(alpha_deg=results[0].alpha_deg, beta_deg=results[0].beta_deg,
-                controls=controls, sweep=sweep, fields=fields, equilibria=eq)
+    eq["label"] = equilibrium_labels(eq)
+    axes = dict(sweeps)
+    return ScanEquilibria(results[0].alpha_deg, results[0].beta_deg, controls, fields, eq,
+                          cases[0].config.scan.grid.step_deg, int(eq["n_candidates"]),
+                          sweep, axes, {k: key_unit(k) for k in axes})
 
 
-def run_continuation_stage(cases: list[Case], controls: np.ndarray, eq: dict, quiet: bool,
+def run_continuation_stage(cases: list[Case], seeds: Seeds | ScanEquilibria, quiet: bool,
                            aero_cache: dict) -> list:
     """C_W branches from every zero-gravity equilibrium of every case, both attitudes.
 
     Labels are the scan's (A, B, …; A' for the flipped attitude), prefixed with the case
-    (``c2-A``) when there are several. ``controls`` (cases, 3), eq as written by the scan.
+    (``c2-A``) when there are several.
     """
-    labels = eq.get("label")
-    labels = equilibrium_labels(eq) if labels is None else labels
+    controls, eq = seeds.controls_deg, seeds.equilibria
     K = controls.shape[0] // len(cases)
     prog = Progress(2 * len(eq["y"]), "continuation", quiet=quiet, unit="branches")
     branches = []
-    for i, (y, case, label) in enumerate(zip(eq["y"], eq["control_index"], labels)):
+    for i, (y, case, label) in enumerate(zip(eq["y"], eq["control_index"], eq["label"])):
         config = cases[int(case) // K].config
         problem = _problem_for(config, aero_cache)
         for flip in (False, True):
@@ -166,15 +222,14 @@ def run_continuation_stage(cases: list[Case], controls: np.ndarray, eq: dict, qu
     return branches
 
 
-def _seed_list(cases: list[Case], controls: np.ndarray, eq: dict) -> list[tuple]:
+def _seed_list(cases: list[Case], seeds: Seeds | ScanEquilibria) -> list[tuple]:
     """[(label, y7, controls, config, seed index)] of the scan's equilibria (labels as in
     :func:`run_continuation_stage`)."""
-    labels = eq.get("label")
-    labels = equilibrium_labels(eq) if labels is None else labels
+    controls, eq = seeds.controls_deg, seeds.equilibria
     K = controls.shape[0] // len(cases)
     return [((f"c{int(c)}-" if controls.shape[0] > 1 else "") + str(label), y,
              controls[int(c)], cases[int(c) // K].config, i)
-            for i, (y, c, label) in enumerate(zip(eq["y"], eq["control_index"], labels))]
+            for i, (y, c, label) in enumerate(zip(eq["y"], eq["control_index"], eq["label"]))]
 
 
 def run_parameter_stage(runs, preflighted, cases, seeds, branches, multistart, quiet,
@@ -188,11 +243,13 @@ def run_parameter_stage(runs, preflighted, cases, seeds, branches, multistart, q
                              branches=branches, multistart=multistart, quiet=quiet)
 
 
-def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkStore,
-                         resume: bool, quiet: bool, aero_cache: dict) -> list[tuple]:
+def run_multistart_stage(cases: list[Case], branches: list | dict | None, store: ChunkStore,
+                         resume: bool, quiet: bool, aero_cache: dict,
+                         timings: Timings | None = None) -> tuple[CaseMultistart, ...]:
     """The 6-D multistart for every case (control vector of every sweep point), each
-    checkpointed per chunk of starts; cross-checked against this run's branches of the same
-    case. Returns [(case index, result, cross-check or None)]."""
+    checkpointed per chunk of starts, classified, and cross-checked against this run's
+    branches of the same case."""
+    timings = timings or Timings()
     out = []
     several = sum(len(c.config.controls.vectors()) for c in cases) > 1   # labels carry "c<i>-"
     for n, case in enumerate(cases):
@@ -200,16 +257,19 @@ def run_multistart_stage(cases: list[Case], branches: list | None, store: ChunkS
         _, aero = _aero_for(config, aero_cache)
         for k, u in enumerate(config.controls.vectors()):
             index = n * len(config.controls.vectors()) + k
-            job = multistart_job(aero, config.aircraft, u, config.multistart)
-            prog = Progress(job.n_blocks, f"multistart case {index}" if several else "multistart",
-                            quiet=quiet, unit="chunks")
-            blocks = run_chunks(f"multistart{index:04d}", job.n_blocks, job.compute_block, store,
-                                resume, prog)
-            prog.close()
-            result = job.finish(blocks)
-            out.append((index, result, crosscheck_case(result, branches, index, several,
-                                                       aero, config, u)))
-    return out
+            with timings.phase("multistart"):
+                job = multistart_job(aero, config.aircraft, u, config.multistart)
+                prog = Progress(job.n_blocks, f"multistart case {index}" if several
+                                else "multistart", quiet=quiet, unit="chunks")
+                blocks = run_chunks(f"multistart{index:04d}", job.n_blocks, job.compute_block,
+                                    store, resume, prog)
+                prog.close()
+            with timings.phase("multistart clustering + stability"):
+                result = job.finish(blocks)
+            with timings.phase("multistart cross-check"):
+                check = crosscheck_case(result, branches, index, several, aero, config, u)
+            out.append(CaseMultistart(index, result, check))
+    return tuple(out)
 
 
 def crosscheck_case(result, branches, index, prefixed, aero, config, u):
@@ -248,14 +308,17 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
               sweeps: list[tuple[str, tuple]] = (), base_tree: dict | None = None,
               origin: str = "configuration", overwrite: bool = False, resume: bool = False,
               quiet: bool = False, seeds: str | Path | None = None,
-              branches_file: str | Path | None = None, limits: Limits | None = None) -> Path:
+              branches_file: str | Path | None = None, limits: Limits | None = None,
+              timings: Timings | None = None) -> Path:
     """Run ``stages`` (default: config.stages) and write ``out_path`` atomically.
 
     The continuation starts from this run's scan, or, without a scan stage, from the
     equilibria of the scan file ``seeds``. The multistart is cross-checked against this
     run's branches, or those of ``branches_file``. ``sweeps`` are ``(key, values)`` pairs
     (first outermost) applied to ``base_tree`` (the configuration as read from ``origin``);
-    ``limits`` bound the estimated memory and disk (:mod:`eqscan.limits`).
+    ``limits`` bound the estimated memory and disk (:mod:`eqscan.limits`). The time of
+    every phase goes into ``timings`` (:class:`eqscan.timings.Timings`; a new one when
+    None) and into the file's ``/timings``.
 
     Before any work: the output is checked (not a directory, writable, free space for the
     estimate of :mod:`eqscan.limits`), its lock taken (:class:`~eqscan.io.lock.OutputLock`,
@@ -268,14 +331,30 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
         remove_stale_temporaries(out_path, quiet)
         return _run_locked(config, out_path, stages=stages, sweeps=sweeps, base_tree=base_tree,
                            origin=origin, overwrite=overwrite, resume=resume, quiet=quiet,
-                           seeds=seeds, branches_file=branches_file, limits=limits or Limits())
+                           seeds=seeds, branches_file=branches_file, limits=limits or Limits(),
+                           timings=timings or Timings())
+
+
+@dataclasses.dataclass
+class _Run:
+    """One locked run: its cases, checkpoint store and options, passed to the stages."""
+
+    config: StudyConfig
+    cases: list[Case]
+    stages: tuple[str, ...]
+    store: ChunkStore
+    resume: bool
+    quiet: bool
+    timings: Timings
+    aero_cache: dict
 
 
 def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] | None = None,
                 sweeps: list[tuple[str, tuple]] = (), base_tree: dict | None = None,
                 origin: str = "configuration", overwrite: bool = False, resume: bool = False,
                 quiet: bool = False, seeds: str | Path | None = None,
-                branches_file: str | Path | None = None, limits: Limits = Limits()) -> Path:
+                branches_file: str | Path | None = None, limits: Limits = Limits(),
+                timings: Timings) -> Path:
     if out_path.exists() and not overwrite:
         raise FileExistsError(f"{out_path} exists; pass --overwrite to replace it")
     stages = tuple(config.stages if stages is None else stages)
@@ -290,86 +369,99 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
     if branches_file is not None and "multistart" in stages:
         check_result_file(branches_file, "branches")
     aero_cache: dict = {}
-    table_hashes = sorted({_aero_for(c.config, aero_cache)[0].sha256 for c in cases})
+    with timings.phase("tables + fit"):
+        table_hashes = sorted({_aero_for(c.config, aero_cache)[0].sha256 for c in cases})
     store = ChunkStore(partial_path(out_path), config=config_to_toml(config)
                        + repr(list(sweeps)) + repr(table_hashes))
-    t0 = time.perf_counter()
+    run = _Run(config, cases, stages, store, resume, quiet, timings, aero_cache)
     log.info("%s: stages %s, %d sweep point(s), resume=%s", out_path, ",".join(stages),
              len(cases), resume)
     log.debug("resolved configuration:\n%s", config_to_toml(config))
+    result = _run_stages(run, sweeps, seeds, branches_file)
+    tables, _ = _aero_for(config, aero_cache)
+    raise_if_signalled()
+    try:
+        with deferred_interrupts() as pending, timings.phase("write"):
+            _write_result(out_path, overwrite, pending, tables, config, stages, sweeps,
+                          result, timings)
+    except OSError as exc:      # a full disk, a vanished directory: the chunks are kept
+        raise OutputError(f"{out_path}: writing the result failed ({exc}); the finished "
+                          f"chunks are kept, free space and rerun with --resume") from None
+    store.remove()
+    log.info("wrote %s (%.1f s)", out_path, sum(p.wall_s for p in timings.phases))
+    return out_path
+
+
+def _run_stages(run: _Run, sweeps, seeds, branches_file) -> StudyResult:
+    """The configured stages in order: scan, continuation (paper stage, then the runs that
+    need no multistart), multistart, the runs that start from the multistart."""
+    config, stages, timings = run.config, run.stages, run.timings
     runs = parameter_runs(config.continuation) if "continuation" in stages else []
     paper_stage = "continuation" in stages and config.continuation.is_paper_stage
     if ((paper_stage or any(needs_this_run(r, "scan") for _, r in runs))
             and "scan" not in stages and seeds is None):
         raise FileNotFoundError("the continuation needs zero-gravity seeds: run the scan "
                                 "stage too, or pass --seeds SCAN.h5")
-    preflighted = preflight(runs, _problem_for(config, aero_cache),
-                            config.controls.vectors()[0]) if runs else {}
-    scan = run_scan_stage(cases, store, resume, quiet, aero_cache) if "scan" in stages else None
+    preflighted = {}
+    if runs:
+        with timings.phase("continuation preflight"):
+            preflighted = preflight(runs, _problem_for(config, run.aero_cache),
+                                    config.controls.vectors()[0])
+    scan = (run_scan_stage(run.cases, run.store, run.resume, run.quiet, run.aero_cache,
+                           sweeps, timings) if "scan" in stages else None)
     if scan is not None:
-        log.info("scan: %d equilibria (%.1f s)", len(scan["equilibria"]["root"]),
-                 time.perf_counter() - t0)
-    branches = None
+        log.info("scan: %d equilibria", len(scan.equilibria["root"]))
+    branches, seed_list = None, []
     if "continuation" in stages:
-        if scan is not None:
-            controls, eq = scan["controls"], scan["equilibria"]
-        elif seeds is not None:
-            with reading(seeds):
-                controls, eq = read_seeds(seeds)
-        else:
-            controls, eq = None, None
-        seed_list = _seed_list(cases, controls, eq) if eq is not None else []
-        branches = (run_continuation_stage(cases, controls, eq, quiet, aero_cache)
-                    if paper_stage else [])
-        early = [r for r in runs if not needs_this_run(r[1], "multistart")]
-        branches += run_parameter_stage(early, preflighted, cases, seed_list, branches, None,
-                                        quiet, aero_cache)
-        log.info("continuation: %d branches (%.1f s)", len(branches), time.perf_counter() - t0)
-    multistart = None
+        seed_table = scan if scan is not None else _read_seeds(seeds)
+        seed_list = _seed_list(run.cases, seed_table) if seed_table is not None else []
+        with timings.phase("continuation"):
+            branches = (run_continuation_stage(run.cases, seed_table, run.quiet, run.aero_cache)
+                        if paper_stage else [])
+            early = [r for r in runs if not needs_this_run(r[1], "multistart")]
+            branches += run_parameter_stage(early, preflighted, run.cases, seed_list, branches,
+                                            None, run.quiet, run.aero_cache)
+        log.info("continuation: %d branches", len(branches))
+    multistart: tuple[CaseMultistart, ...] = ()
     if "multistart" in stages:
         reference = branches or None
         if reference is None and branches_file is not None:
             with reading(branches_file):
                 reference = branches_from_file(branches_file)
-        multistart = run_multistart_stage(cases, reference, store, resume, quiet, aero_cache)
-        log.info("multistart: %d case(s) (%.1f s)", len(multistart), time.perf_counter() - t0)
+        multistart = run_multistart_stage(run.cases, reference, run.store, run.resume,
+                                          run.quiet, run.aero_cache, timings)
+        log.info("multistart: %d case(s)", len(multistart))
     if "continuation" in stages:
         late = [r for r in runs if needs_this_run(r[1], "multistart")]
-        branches += run_parameter_stage(late, preflighted, cases, seed_list, branches,
-                                        multistart, quiet, aero_cache)
-    tables, _ = _aero_for(config, aero_cache)
-    raise_if_signalled()
-    try:
-        with deferred_interrupts() as pending:
-            _write_result(out_path, overwrite, pending, tables, config, stages, sweeps,
-                          scan, branches, multistart)
-    except OSError as exc:      # a full disk, a vanished directory: the chunks are kept
-        raise OutputError(f"{out_path}: writing the result failed ({exc}); the finished "
-                          f"chunks are kept, free space and rerun with --resume") from None
-    store.remove()
-    log.info("wrote %s (%.1f s)", out_path, time.perf_counter() - t0)
-    return out_path
+        if late:
+            with timings.phase("continuation from the multistart"):
+                branches += run_parameter_stage(late, preflighted, run.cases, seed_list,
+                                                branches, list(multistart), run.quiet,
+                                                run.aero_cache)
+    return StudyResult(scan, None if branches is None else Branches(tuple(branches),
+                                                                     config.continuation),
+                       multistart)
 
 
-def _write_result(out_path, overwrite, pending, tables, config, stages, sweeps, scan,
-                  branches, multistart) -> None:
+def _read_seeds(seeds) -> Seeds | None:
+    if seeds is None:
+        return None
+    with reading(seeds):
+        controls, eq = read_seeds(seeds)
+    return Seeds(controls, eq)
+
+
+def _write_result(out_path, overwrite, pending, tables, config, stages, sweeps,
+                  result: StudyResult, timings: Timings) -> None:
     """The result file, atomically; a SIGINT/SIGTERM held back by ``pending`` during the
-    HDF5 writes aborts it before the rename (nothing is kept half-written)."""
+    HDF5 writes aborts it before the rename (nothing is kept half-written). ``/timings``
+    holds the phases so far (the write itself measured up to the final flush)."""
     with atomic_h5(out_path, overwrite=overwrite) as f:
         write_provenance(f, provenance(tables.sha256))
         write_config(f, config_to_toml(config), settings_to_dict(config))
         f.attrs["stages"] = ",".join(stages)
         f.attrs["sweeps"] = repr([(k, list(v)) for k, v in sweeps])
-        if scan is not None:
-            g = config.scan.grid
-            write_scan(f, scan["alpha_deg"], scan["beta_deg"], scan["controls"], scan["sweep"],
-                       scan["fields"], scan["equilibria"],
-                       {"step_deg": g.step_deg, "n_candidates": int(scan["equilibria"]["n_candidates"])},
-                       sweep_axes=dict(sweeps), sweep_units={k: key_unit(k) for k, _ in sweeps})
-        if branches is not None:
-            write_branches(f, branches, config.continuation)
-        for index, result, check in multistart or ():
-            parent = f if len(multistart) == 1 else f.require_group(f"cases/case{index:04d}")
-            write_multistart(parent, result, check)
+        result.write(f)
+        write_timings(f, timings.columns(), TIMING_COLUMNS)
         f.flush()
         pending.raise_if_any()

@@ -54,7 +54,8 @@ def test_every_public_name_is_importable_documented_and_in_api_md():
     ("save_results", ["path", "model", "results", "overwrite"]),
     ("read_result", ["path"]),
     ("run_study", ["config", "out_path", "stages", "sweeps", "base_tree", "origin",
-                   "overwrite", "resume", "quiet", "seeds", "branches_file", "limits"]),
+                   "overwrite", "resume", "quiet", "seeds", "branches_file", "limits",
+                   "timings"]),
 ])
 def test_signatures_are_pinned(name, params):
     assert list(inspect.signature(getattr(eqscan, name)).parameters) == params

@@ -74,24 +74,36 @@ def atomic_h5(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator[h
     cascade of errors from its half-flushed state (and once crashed the process).
     """
     target = Path(path)
+    _check_target(target, overwrite)
+    image = io.BytesIO()
+    h5 = h5py.File(image, "w")
+    try:
+        yield h5
+        h5.flush()
+    finally:
+        h5.close()
+    atomic_write_bytes(target, image.getbuffer(), overwrite=overwrite)
+
+
+def _check_target(target: Path, overwrite: bool) -> None:
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target} already exists; pass --overwrite to replace it")
     if not target.parent.is_dir():
         raise FileNotFoundError(f"{target}: directory {target.parent} does not exist")
+
+
+def atomic_write_bytes(path: str | os.PathLike, data, *, overwrite: bool = False) -> None:
+    """Write ``data`` (bytes-like) to a temporary file beside ``path``, fsync, rename into
+    place; on any exception the temporary file is removed and ``path`` left untouched."""
+    target = Path(path)
+    _check_target(target, overwrite)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.tmp", dir=target.parent or ".")
     os.fchmod(fd, _umask_mode())  # mkstemp makes 0600; a result is meant to be shared
     os.close(fd)
     tmp = Path(tmp_name)
     try:
-        image = io.BytesIO()
-        h5 = h5py.File(image, "w")
-        try:
-            yield h5
-            h5.flush()
-        finally:
-            h5.close()
         with open(tmp, "rb+") as fh:
-            fh.write(image.getbuffer())
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         if target.exists() and not overwrite:  # appeared while we were writing
@@ -330,7 +342,18 @@ def _read_attrs(obj: h5py.HLObject) -> dict[str, Any]:
 
 
 def _dim_names(ds: h5py.Dataset) -> tuple[str, ...]:
-    return tuple(d[0].name.rsplit("/", 1)[-1] if len(d) else "" for d in ds.dims)
+    return tuple(_scale_name(d[0]) if len(d) else "" for d in ds.dims)
+
+
+def _scale_name(scale: h5py.Dataset) -> str:
+    """The dimension name of a scale: its ``NAME`` (as :func:`make_dimension` sets it),
+    else its path's last part. (``scale.name`` alone asks HDF5 to search the file for the
+    path, milliseconds per call in a file of many groups.)"""
+    name = h5py.h5ds.get_scale_name(scale.id)
+    name = name.decode() if isinstance(name, bytes) else (name or "")
+    if not name or name.startswith("This is a netCDF dimension"):
+        name = scale.name.rsplit("/", 1)[-1]
+    return name
 
 
 def _read_dataset(ds: h5py.Dataset) -> np.ndarray:
