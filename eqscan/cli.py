@@ -62,6 +62,9 @@ def _cmd_run(args, stages=None) -> int:
                     max_disk_bytes=args.max_disk_gib and args.max_disk_gib * GIB)
     check_output_target(out, args.overwrite)      # before the log file is opened beside it
     _start_logging(args, out)
+    if not getattr(args, "no_figures", False):
+        from eqscan.plot.parallel import start_workers
+        start_workers()             # the figure workers' imports overlap the stages
     path = run_study(config, out, limits=limits, stages=stages, sweeps=sweeps, base_tree=tree,
                      origin=origin,
                      overwrite=args.overwrite, resume=args.resume, quiet=args.quiet,
@@ -85,7 +88,7 @@ def _figures(path: Path, args, timings) -> None:
     from eqscan.timings import COLUMNS
     with timings.phase("figures"):
         from eqscan.plot.all import plot_all
-        for png in plot_all(path, args.figures or None):
+        for png in plot_all(path, args.figures or None, workers=None):
             if not args.quiet:
                 print(f"wrote {png}", file=sys.stderr)
     replace_timings(path, timings.columns(), COLUMNS)
@@ -116,7 +119,7 @@ def _cmd_plot(args) -> int:
     from eqscan.plot.all import plot_all
     check_result_file(args.file, "results")
     with reading(args.file):
-        pngs = plot_all(args.file, args.output)
+        pngs = plot_all(args.file, args.output, workers=None)
     if not pngs:
         raise ResultFileError(f"{args.file}: holds no scan fields, branches or multistart "
                               f"to draw")
@@ -291,14 +294,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def enable_compilation_cache() -> None:
     """Persist XLA compilations across runs (a second run skips most of the ~40 s of
-    compiling): ``$EQSCAN_JAX_CACHE`` (empty or "off" disables), else ~/.cache/eqscan/jax."""
+    compiling): ``$EQSCAN_JAX_CACHE`` (empty or "off" disables), else ~/.cache/eqscan/jax.
+    Compilations shorter than ``$EQSCAN_JAX_CACHE_MIN_COMPILE_S`` (default 1 s) are not
+    stored (the tests set 0: their many small kernels are compiled again by every
+    subprocess otherwise)."""
     import os
 
     import jax
     path = os.environ.get("EQSCAN_JAX_CACHE", str(Path.home() / ".cache" / "eqscan" / "jax"))
     if path and path.lower() != "off":
         jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                          float(os.environ.get("EQSCAN_JAX_CACHE_MIN_COMPILE_S", "1.0")))
 
 
 # OSError last: any file-system failure not met by a check (it names the file), never a

@@ -14,6 +14,7 @@ def _compilation_cache(tmp_path_factory):
     """Identical computations compiled by different tests share one XLA compilation."""
     import os
     os.environ["EQSCAN_JAX_CACHE"] = str(tmp_path_factory.mktemp("jax_cache"))
+    os.environ["EQSCAN_JAX_CACHE_MIN_COMPILE_S"] = "0"     # CLI subprocesses inherit both
     from eqscan.cli import enable_compilation_cache
     enable_compilation_cache()
 

@@ -109,7 +109,10 @@ def test_killed_run_resumes_to_the_same_result(config, tmp_path, capsys, monkeyp
 
 def test_plot_and_info_from_the_file(config, tmp_path, capsys):
     out = tmp_path / "o.h5"
-    assert cli.main(["scan", str(config), "-o", str(out), "-q", "--no-figures", *_sets()]) == 0
+    assert cli.main(["scan", str(config), "-o", str(out), "-q", "--timings",
+                     "--figures", str(tmp_path / "run_figs"), *_sets()]) == 0
+    assert "phase" in capsys.readouterr().err            # --timings prints the table
+    _check_timings(out)
     assert cli.main(["plot", str(out), "-o", str(tmp_path / "figs")]) == 0
     assert (tmp_path / "figs" / "fig1_scan.png").stat().st_size > 10_000
     assert cli.main(["info", str(out)]) == 0
@@ -120,6 +123,22 @@ def test_plot_and_info_from_the_file(config, tmp_path, capsys):
         assert ds["sigma_q"].dims == ("control", "root", "alpha_deg", "beta_deg")
         assert ds["sigma_q"].attrs["units"] == "1"
         assert float(ds["alpha_deg"][0]) == 30.0
+
+
+def _check_timings(out):
+    """/timings has every phase of the run, the figures (drawn after the write) included,
+    and xarray opens it."""
+    from eqscan.io.timings_file import read_timings
+    t = read_timings(out)
+    phases = list(t["phase"])
+    for name in ("imports + configuration", "tables + fit", "scan",
+                 "scan refinement + stability", "write", "figures"):
+        assert name in phases, phases
+    assert np.all(t["wall_s"] >= 0) and t["wall_s"][phases.index("figures")] > 0
+    assert t["compile_s"][phases.index("scan")] > 0 or t["cache_hits"].sum() > 0
+    xr = pytest.importorskip("xarray")
+    with xr.open_dataset(out, group="timings", engine="h5netcdf") as ds:
+        assert ds["wall_s"].attrs["units"] == "s" and ds.sizes["row"] == len(phases)
 
 
 @pytest.mark.slow

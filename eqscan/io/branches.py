@@ -149,17 +149,19 @@ def save_branches(path: str | os.PathLike, branches: Sequence[EquilibriumBranch]
         write_branches(h5, branches, settings)
 
 
-def read_branches(path_or_group) -> dict[str, dict]:
+def read_branches(path_or_group, labels=None) -> dict[str, dict]:
     """``{label: branch}`` with ``branch = {"attrs", "columns", "eigenvalues",
     "eigenvalues_per_s", "special"}``.
 
     ``columns`` maps each point column to its array (flags as uint8), ``eigenvalues`` is
     complex (point, mode) in 1/t̂, ``eigenvalues_per_s`` in 1/s (None in older files), ``special`` maps each special-point column to its array (strings
-    as ``str``). Labels come sorted by name (HDF5 order).
+    as ``str``). Labels come sorted by name (HDF5 order); ``labels`` (default: all) reads
+    only those branches.
     """
-    tree = read_group(path_or_group, GROUP)
+    groups = ({label: read_group(path_or_group, f"{GROUP}/{label}") for label in labels}
+              if labels is not None else read_group(path_or_group, GROUP)["groups"])
     out = {}
-    for label, g in tree["groups"].items():
+    for label, g in groups.items():
         cols = dict(g["arrays"])
         ev = cols.pop("eig_real") + 1j * cols.pop("eig_imag")
         per_s = (cols.pop("eig_per_s_real") + 1j * cols.pop("eig_per_s_imag")

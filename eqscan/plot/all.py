@@ -2,43 +2,52 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import h5py
 
 from eqscan.plot.branches import branch_parameters, plot_fig2, plot_one_parameter
-from eqscan.plot.eigen import plot_all_branch_eigenvalues
+from eqscan.plot.eigen import eigenvalue_png, plot_branch_eigenvalues
 from eqscan.plot.multistart import plot_multistart
+from eqscan.plot.parallel import run_jobs
 from eqscan.plot.scan import plot_fig1
 
 
-def plot_all(h5_path, out_dir=None) -> list[Path]:
-    """Draw the figures of ``h5_path`` into ``out_dir`` (default ``<file>_figures``)."""
+def plot_all(h5_path, out_dir=None, workers: int | None = 1) -> list[Path]:
+    """Draw the figures of ``h5_path`` into ``out_dir`` (default ``<file>_figures``), over
+    ``workers`` processes (:func:`eqscan.plot.parallel.run_jobs`; None: one per CPU)."""
     h5_path = Path(h5_path)
     out_dir = Path(out_dir) if out_dir else h5_path.with_name(h5_path.stem + "_figures")
-    written = []
+    return run_jobs(figure_jobs(h5_path, out_dir), workers)
+
+
+def figure_jobs(h5_path: Path, out_dir: Path) -> list[tuple]:
+    """``[(plot function, args)]`` of every figure the file supports, in drawing order."""
+    jobs = []
     with h5py.File(h5_path, "r") as f:
         n_controls = f["scan/case"].shape[0] if "scan" in f else 0
         has_fields = "scan" in f and "sigma_q" in f["scan"]
         has_branches = "continuation/branches" in f and len(f["continuation/branches"]) > 0
+        branch_labels = list(f["continuation/branches"]) if has_branches else []
         multistart_parents = multistart_groups(f)
     if has_fields:
         for k in range(n_controls):
             suffix = "" if n_controls == 1 else f"_case{k:03d}"
-            written.append(plot_fig1(h5_path, out_dir / f"fig1_scan{suffix}.png", k))
+            jobs.append((plot_fig1, (h5_path, out_dir / f"fig1_scan{suffix}.png", k)))
     for parameter in branch_parameters(h5_path) if has_branches else ():
         if parameter == "C_W":
-            written.append(plot_fig2(h5_path, out_dir / "fig2_continuation.png"))
+            jobs.append((plot_fig2, (h5_path, out_dir / "fig2_continuation.png")))
         else:
-            written.append(plot_one_parameter(h5_path, out_dir / f"branches_{parameter}.png",
-                                              parameter))
-    if has_branches:
-        written += plot_all_branch_eigenvalues(h5_path, out_dir)
+            jobs.append((plot_one_parameter, (h5_path, out_dir / f"branches_{parameter}.png",
+                                              parameter)))
+    jobs += [(plot_branch_eigenvalues, (h5_path, label, eigenvalue_png(out_dir, label)))
+             for label in branch_labels]
     for parent in multistart_parents:
         suffix = "" if parent == "/" else "_" + parent.rsplit("/", 1)[-1]
-        written.append(plot_multistart(h5_path, out_dir / f"fig3_multistart{suffix}.png",
-                                       parent=parent))
-    return written
+        jobs.append((functools.partial(plot_multistart, parent=parent),
+                     (h5_path, out_dir / f"fig3_multistart{suffix}.png")))
+    return jobs
 
 
 def multistart_groups(f: h5py.File) -> list[str]:

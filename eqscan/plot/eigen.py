@@ -76,7 +76,7 @@ def _aircraft(h5_path) -> dict:
 def branch_spectrum(h5_path, label: str) -> dict:
     """``{"parameter", "eig" (N, M), "unit", "names" (N, M), "special"}`` of one branch,
     in 1/s when the file gives c̄, else in 1/t̂ (module docstring)."""
-    br = read_branches(h5_path)[label]
+    br = read_branches(h5_path, labels=[label])[label]
     c, ev, ac = br["columns"], br["eigenvalues"], _aircraft(h5_path)
     if "cbar_m" in ac:
         with np.errstate(invalid="ignore"):
@@ -141,5 +141,9 @@ def plot_all_branch_eigenvalues(h5_path, out_dir) -> list[Path]:
     """One eigenvalue figure per branch: ``<out_dir>/fig4_eigenvalues_<label>.png``."""
     with h5py.File(h5_path, "r") as f:
         labels = list(f["continuation/branches"]) if "continuation/branches" in f else []
-    return [plot_branch_eigenvalues(h5_path, k, Path(out_dir) / f"fig4_eigenvalues_"
-                                    f"{file_stem(k)}.png") for k in labels]
+    return [plot_branch_eigenvalues(h5_path, k, eigenvalue_png(out_dir, k)) for k in labels]
+
+
+def eigenvalue_png(out_dir, label: str) -> Path:
+    """``<out_dir>/fig4_eigenvalues_<label>.png`` (label made file-name-safe)."""
+    return Path(out_dir) / f"fig4_eigenvalues_{file_stem(label)}.png"

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from eqscan._cache import cached, fit_key
+from eqscan._traced import persistent_jit
 from eqscan._settings import check_settings, setting
 from eqscan.model.aero import AeroModel, range_flags
 from eqscan.model.aircraft import Aircraft
@@ -68,8 +69,8 @@ def make_refiner(aero: AeroModel, aircraft: Aircraft, settings: RefineSettings):
     the trigonometry would alias far-away angles onto spurious "equilibria".
     """
     key = fit_key(aero)
-    fns = cached("scan.refiner", None if key is None else (*key, settings),
-                 lambda: _build_refiner(aero, settings))
+    key = None if key is None else (*key, settings)
+    fns = cached("scan.refiner", key, lambda: _build_refiner(aero, settings, key))
     params = refiner_params(aircraft, settings)
     return {name: _with_params(fn, params) for name, fn in fns.items()}
 
@@ -89,7 +90,9 @@ def refiner_params(aircraft: Aircraft, settings: RefineSettings) -> dict:
     return dict(P0=P0, eq=static_lef(P0), dyn=P_dyn)
 
 
-def _build_refiner(aero: AeroModel, settings: RefineSettings):
+def _build_refiner(aero: AeroModel, settings: RefineSettings, key: tuple | None = None):
+    """The four vmapped kernels, kept traced across processes under ``key`` (the fit and
+    the settings, :func:`eqscan._traced.persistent_jit`; None: plain jit)."""
     tol, it = settings.sigma_tol, settings.newton_max_iter
 
     def in_box(box):
@@ -122,7 +125,8 @@ def _build_refiner(aero: AeroModel, settings: RefineSettings):
         return dict(residual=jnp.max(jnp.abs(res)), C_T=C_T, eig=eig, root=root + 1,
                     delta=fr.delta, range_flags=flags)
 
-    vm = lambda fn, axes: jax.jit(jax.vmap(fn, in_axes=axes))
+    vm = lambda fn, axes: persistent_jit(jax.vmap(fn, in_axes=axes), f"refine_{fn.__name__}",
+                                         key)
     return dict(sigma_newton=vm(sigma_newton, (0, 0, 0, None, None)),
                 newton7=vm(newton7, (0, 0, None, None)),
                 start7=vm(start7, (0, 0, 0, None)), describe=vm(describe, (0, 0, None)))

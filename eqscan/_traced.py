@@ -1,0 +1,129 @@
+"""Traced kernels kept across processes: a jitted function's StableHLO stored on disk.
+
+JAX's persistent compilation cache saves XLA's compilation, but every new process still
+traces the Python function into a jaxpr and lowers it to StableHLO before it can look
+the compilation up. For the scan's refinement kernels (Newton on the 7th-order model
+through the 43 spline tables, its Jacobian, the eigenvalues) tracing and lowering cost
+more than the refinement itself. :func:`persistent_jit` stores the lowered function with
+:mod:`jax.export` the first time and later calls the stored module (its compilation is
+then found in the compilation cache), so a warm run neither traces nor lowers it.
+
+The stored module is only valid for the exact code and data it was traced from, so its
+key holds everything that can change the trace: the caller's ``key`` (for the kernels:
+the table hash and fit settings of :func:`eqscan._cache.fit_key` and the solver
+settings), a hash of eqscan's own source files, the versions of jax and jaxlib, the
+backend, the x64 flag, and the structure, shapes and dtypes of the arguments. Closed-over
+arrays must be determined by ``key`` (the fitted tables are, by their hash). Files live in
+``<compilation cache dir>/eqscan_traced/``; without a compilation cache directory (e.g.
+``EQSCAN_JAX_CACHE=off``) :func:`persistent_jit` is plain :func:`jax.jit`.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.util
+import os
+import pickle
+from collections.abc import Callable, Hashable
+from pathlib import Path
+
+import jax
+import numpy as np
+
+_SUBDIR = "eqscan_traced"
+
+
+@functools.cache
+def source_hash() -> str:
+    """SHA-256 over eqscan's ``.py`` files (path and content), computed once a process."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _directory() -> Path | None:
+    base = jax.config.jax_compilation_cache_dir
+    return Path(base) / _SUBDIR if base else None
+
+
+def _signature(leaves) -> tuple:
+    return tuple((np.shape(x), str(jax.numpy.result_type(x)),
+                  bool(getattr(x, "weak_type", False))) for x in leaves)
+
+
+def persistent_jit(fn: Callable, name: str, key: tuple[Hashable, ...] | None) -> Callable:
+    """``jax.jit(fn)``, traced once per argument signature across processes (module
+    docstring). ``fn`` takes and returns PyTrees of arrays; ``name`` and ``key`` identify
+    it and everything it closes over (``key = None``: nothing does; plain ``jax.jit``)."""
+    jitted = jax.jit(fn)
+    if key is None or importlib.util.find_spec("flatbuffers") is None:  # jax.export needs it
+        return jitted
+    loaded: dict[tuple, Callable] = {}
+
+    def call(*args):
+        directory = _directory()
+        if directory is None:
+            return jitted(*args)
+        leaves, in_tree = jax.tree_util.tree_flatten(args)
+        sig = (in_tree, _signature(leaves))
+        if sig not in loaded:
+            loaded[sig] = _load_or_export(jitted, directory, name, key, in_tree, leaves)
+        flat_call, out_tree = loaded[sig]
+        return jax.tree_util.tree_unflatten(out_tree, flat_call(*leaves))
+
+    return call
+
+
+def _digest(name: str, key: tuple, in_tree, leaves) -> str:
+    parts = (name, repr(key), str(in_tree), repr(_signature(leaves)), source_hash(),
+             jax.__version__, _jaxlib_version(), jax.default_backend(), bool(jax.config.jax_enable_x64))
+    return hashlib.sha256(repr(parts).encode()).hexdigest()
+
+
+@functools.cache
+def _jaxlib_version() -> str:
+    from importlib.metadata import version
+    return version("jaxlib")
+
+
+def _load_or_export(jitted, directory: Path, name: str, key: tuple, in_tree, leaves):
+    """(jitted flat call, output tree) from the stored module, exporting it first if
+    there is none (or it cannot be read)."""
+    path = directory / f"{name}-{_digest(name, key, in_tree, leaves)}.bin"
+    try:
+        exported_bytes, out_tree = pickle.loads(path.read_bytes())
+        exported = jax.export.deserialize(bytearray(exported_bytes))
+    except Exception:           # none stored, or unreadable (truncated, other jax): export
+        exported, out_tree = _export(jitted, in_tree, leaves)
+        _store(path, exported.serialize(), out_tree)
+    return jax.jit(exported.call), out_tree
+
+
+def _export(jitted, in_tree, leaves):
+    """Trace and lower ``jitted`` once on flat arguments: (Exported, output tree)."""
+    out_tree = []
+
+    def flat(*flat_args):
+        out = jitted(*jax.tree_util.tree_unflatten(in_tree, flat_args))
+        out_leaves, tree = jax.tree_util.tree_flatten(out)
+        out_tree.append(tree)
+        return out_leaves
+
+    shapes = [jax.ShapeDtypeStruct(np.shape(x), jax.numpy.result_type(x)) for x in leaves]
+    exported = jax.export.export(jax.jit(flat))(*shapes)
+    return exported, out_tree[0]
+
+
+def _store(path: Path, exported_bytes, out_tree) -> None:
+    """Write atomically (temporary file + rename): concurrent processes never read half."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(pickle.dumps((bytes(exported_bytes), out_tree)))
+        os.replace(tmp, path)
+    except OSError:             # a read-only cache: the module is simply not kept
+        pass

@@ -1,0 +1,69 @@
+"""Figures drawn in parallel worker processes.
+
+Matplotlib draws one figure on one core, and a study writes a dozen or more (each
+branch's eigenvalues, the scan, the branches, the multistart): ``eqscan run`` spends as
+long drawing them as the scan, continuation and refinement together. Each figure is
+drawn from the file alone, so they are independent jobs. The workers are forked from a
+``forkserver`` started by :func:`start_workers` (``eqscan run`` calls it before the
+stages, so the server imports matplotlib and eqscan.plot while the stages compute);
+the server is a fresh single-threaded interpreter, never a fork of the JAX process (a
+fork of a multithreaded process may deadlock). With one CPU, or ``workers <= 1``, the
+jobs run in this process.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+_PRELOAD = ["eqscan.plot.all"]
+
+
+def default_workers() -> int:
+    """Workers for the figures: the CPUs this process may use, at most 4."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:                       # not Linux
+        n = os.cpu_count() or 1
+    return max(1, min(4, n))
+
+
+def _context():
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(_PRELOAD)
+    return ctx
+
+
+def start_workers() -> None:
+    """Start the forkserver now (it imports :data:`_PRELOAD` in the background), so that
+    the pool of :func:`run_jobs` later starts without importing anything."""
+    if default_workers() > 1:
+        from multiprocessing import forkserver
+        _context()
+        forkserver.ensure_running()
+
+
+def _ignore_sigint() -> None:
+    """Workers leave SIGINT to the parent, which stops the pool (no traceback per worker)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _call(job: tuple[Callable, tuple], cwd: str | None = None) -> Path:
+    if cwd is not None:         # the caller's directory: relative paths mean the same
+        os.chdir(cwd)
+    fn, args = job
+    return fn(*args)
+
+
+def run_jobs(jobs: Sequence[tuple[Callable, tuple]], workers: int | None = None) -> list[Path]:
+    """``[fn(*args) for fn, args in jobs]``, in order, over ``workers`` processes
+    (default :func:`default_workers`); in this process when there is one worker or job."""
+    workers = default_workers() if workers is None else workers
+    workers = min(workers, len(jobs))
+    if workers <= 1:
+        return [_call(job) for job in jobs]
+    with _context().Pool(workers, initializer=_ignore_sigint) as pool:
+        return pool.starmap(_call, [(job, os.getcwd()) for job in jobs], chunksize=1)

@@ -1,0 +1,104 @@
+"""The phase timings (eqscan.timings), their /timings table, traced kernels kept across
+processes (eqscan._traced) and figures drawn by worker processes (eqscan.plot.parallel)."""
+
+import operator
+from typing import NamedTuple
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from eqscan import _traced
+from eqscan.io.hdf5 import atomic_h5
+from eqscan.io.timings_file import read_timings, replace_timings, write_timings
+from eqscan.timings import COLUMNS, Timings
+
+
+def test_compilation_is_attributed_to_the_phase_that_waits_for_it():
+    t = Timings()
+    f = jax.jit(lambda x: jnp.sin(x) * 3.0 + jnp.cos(x) ** 2)
+    x = jnp.arange(7.0)
+    with t.phase("first call"):
+        f(x).block_until_ready()
+    with t.phase("second call"):
+        f(x).block_until_ready()
+    first, second = t.phases
+    assert first.trace_s > 0 and first.compile_s > 0
+    assert second.trace_s == 0 and second.compile_s == 0    # jit's in-memory cache
+    assert all(p.wall_s > 0 for p in t.phases)
+    assert "first call" in t.table() and list(t.columns()["phase"]) == ["first call",
+                                                                       "second call"]
+
+
+def test_timings_table_is_replaced_atomically_and_read_by_xarray(tmp_path):
+    t = Timings()
+    with t.phase("a"):
+        pass
+    path = tmp_path / "r.h5"
+    with atomic_h5(path) as f:
+        f.create_dataset("kept", data=np.arange(3))
+        with t.phase("write"):
+            write_timings(f, t.columns(), COLUMNS)     # an open phase: its time so far
+    with t.phase("figures"):
+        pass
+    replace_timings(path, t.columns(), COLUMNS)
+    got = read_timings(path)
+    assert list(got["phase"]) == ["a", "write", "figures"]
+    np.testing.assert_allclose(got["wall_s"], [p.wall_s for p in t.phases])
+    with h5py.File(path, "r") as f:
+        np.testing.assert_array_equal(f["kept"][()], np.arange(3))
+    assert not list(tmp_path.glob(".r.h5.tmp*"))
+    xr = pytest.importorskip("xarray")
+    with xr.open_dataset(path, group="timings", engine="h5netcdf") as ds:
+        assert ds["compile_s"].attrs["units"] == "s" and ds.sizes["row"] == 3
+
+
+class _Out(NamedTuple):
+    y: jax.Array
+    n: jax.Array
+
+
+def _kernel(counter):
+    def f(x, params):
+        counter.append(1)                       # runs only while tracing
+        return _Out(x * params["scale"] + jnp.sum(x), jnp.argmax(x))
+    return f
+
+
+def test_persistent_jit_traces_once_across_processes_and_agrees_with_jit(tmp_path, monkeypatch):
+    monkeypatch.setattr(_traced, "_directory", lambda: tmp_path / "eqscan_traced")
+    x, params = jnp.linspace(0.0, 1.0, 5), {"scale": jnp.float64(2.5)}
+    traced: list = []
+    first = _traced.persistent_jit(_kernel(traced), "toy", ("v1",))(x, params)
+    assert len(traced) >= 1 and len(list((tmp_path / "eqscan_traced").glob("toy-*.bin"))) == 1
+    n_traced = len(traced)
+    again = _traced.persistent_jit(_kernel(traced), "toy", ("v1",))(x, params)  # "new process"
+    assert len(traced) == n_traced                    # loaded, not traced
+    expected = jax.jit(_kernel([]))(x, params)
+    for got in (first, again):
+        assert isinstance(got, _Out)
+        np.testing.assert_array_equal(got.y, expected.y)
+        assert int(got.n) == int(expected.n)
+    _traced.persistent_jit(_kernel(traced), "toy", ("v2",))(x, params)   # another key
+    _traced.persistent_jit(_kernel(traced), "toy", ("v1",))(x[:3], params)  # another shape
+    assert len(traced) == n_traced + 2
+    assert len(list((tmp_path / "eqscan_traced").glob("toy-*.bin"))) == 3
+
+
+def test_persistent_jit_survives_a_damaged_file(tmp_path, monkeypatch):
+    monkeypatch.setattr(_traced, "_directory", lambda: tmp_path / "eqscan_traced")
+    x, params = jnp.arange(4.0), {"scale": jnp.float64(1.0)}
+    _traced.persistent_jit(_kernel([]), "toy", ()).__call__(x, params)
+    (stored,) = (tmp_path / "eqscan_traced").glob("toy-*.bin")
+    stored.write_bytes(stored.read_bytes()[:100])      # truncated by a crash or a full disk
+    traced: list = []
+    out = _traced.persistent_jit(_kernel(traced), "toy", ())(x, params)
+    assert traced and float(out.y[0]) == float(jnp.sum(x))   # traced again, right answer
+
+
+def test_figure_jobs_run_in_worker_processes_in_order():
+    from eqscan.plot.parallel import run_jobs
+    jobs = [(operator.add, (i, 10)) for i in range(5)]
+    assert run_jobs(jobs, workers=2) == run_jobs(jobs, workers=1) == [10, 11, 12, 13, 14]
