@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from typing import Any
 
@@ -85,14 +86,30 @@ def check_settings(obj: Any, prefix: str = "") -> None:
         _check_value(prefix + f.name, getattr(obj, f.name), hints[f.name], dict(f.metadata))
 
 
-def settings_to_dict(obj: Any) -> dict:
-    """Nested plain dict of a settings dataclass (tuples become lists), for TOML/HDF5."""
+def settings_to_dict(obj: Any, *, toml: bool = False) -> dict:
+    """Nested plain dict of a settings dataclass (tuples become lists): the one serialiser
+    of settings, for the files' ``config_json``/``settings_json`` and for TOML.
+
+    JSON keeps None. TOML has no null: eqscan writes None as the string "none", which a
+    field that also accepts strings would read back as that string, so ``toml=True``
+    leaves such fields out (their default, None, applies on reload).
+    """
+    hints = typing.get_type_hints(type(obj)) if toml else {}
     out = {}
     for f in dataclasses.fields(obj):
         v = getattr(obj, f.name)
         if dataclasses.is_dataclass(v):
-            v = settings_to_dict(v)
+            v = settings_to_dict(v, toml=toml)
         elif isinstance(v, tuple):
-            v = [settings_to_dict(x) if dataclasses.is_dataclass(x) else x for x in v]
+            v = [settings_to_dict(x, toml=toml) if dataclasses.is_dataclass(x) else x for x in v]
+        elif v is None and toml and str in union_args(hints[f.name]):
+            continue
         out[f.name] = v
     return out
+
+
+def union_args(tp: Any) -> tuple:
+    """The members of a ``Union``/``X | Y`` type, () for any other type."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return typing.get_args(tp)
+    return ()

@@ -171,3 +171,36 @@ def test_bad_sweeps_are_refused_clearly(text, expected):
 def test_duplicate_sweep_refused():
     with pytest.raises(ConfigError, match="seed swept more than once"):
         sweep_points([("seed", (1,)), ("seed", (2,))])
+
+
+
+def test_one_settings_serialiser_for_json_and_toml():
+    """config_to_toml writes settings_to_dict(toml=True): the JSON tree less the None of
+    fields that also take strings (TOML has no null; "none" would read back as a string),
+    and the study configuration reads back from it unchanged."""
+    import dataclasses
+    import tomllib
+
+    from eqscan._settings import settings_to_dict
+    from eqscan.config.loader import build_config, config_to_toml
+    from eqscan.config.schema import StudyConfig
+
+    @dataclasses.dataclass(frozen=True)
+    class Inner:
+        path: str | None = None
+        bound: float | None = None
+
+    @dataclasses.dataclass(frozen=True)
+    class Outer:
+        inner: Inner = Inner()
+        runs: tuple = (Inner(path="a.h5"),)
+
+    assert settings_to_dict(Outer()) == {"inner": {"path": None, "bound": None},
+                                         "runs": [{"path": "a.h5", "bound": None}]}
+    assert settings_to_dict(Outer(), toml=True) == {"inner": {"bound": None},
+                                                    "runs": [{"path": "a.h5", "bound": None}]}
+    assert tomllib.loads(config_to_toml(Outer())) == {"inner": {"bound": "none"},
+                                                      "runs": [{"path": "a.h5", "bound": "none"}]}
+    config = StudyConfig()
+    assert settings_to_dict(config, toml=True) == settings_to_dict(config)  # no str | None
+    assert build_config(StudyConfig, tomllib.loads(config_to_toml(config)), origin="t") == config

@@ -53,6 +53,8 @@ def _contents(path: Path) -> dict:
         out["/attrs"] = {k: v for k, v in f.attrs.items() if k not in VARYING_ROOT_ATTRS}
 
         def visit(name, obj):
+            if name == "timings" or name.startswith("timings/"):   # wall-clock seconds
+                return
             attrs = {k: v for k, v in obj.attrs.items()
                      if k not in ("DIMENSION_LIST", "REFERENCE_LIST", *VARYING_ATTRS)}
             out[name + "/attrs"] = attrs

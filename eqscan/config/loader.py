@@ -18,7 +18,6 @@ import itertools
 import math
 import re
 import tomllib
-import types
 import typing
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -26,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from eqscan._settings import ConfigError, _check_value, _type_ok
+from eqscan._settings import ConfigError, _check_value, _type_ok, settings_to_dict, union_args
 
 _KEY_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*(\.[A-Za-z_][A-Za-z0-9_-]*)*$")
 _NONE = "none"
@@ -90,15 +89,9 @@ def _table_array_type(tp: Any) -> Any:
     return None
 
 
-def _union_args(tp: Any) -> tuple:
-    if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        return typing.get_args(tp)
-    return ()
-
-
 def _coerce(value: Any, tp: Any) -> Any:
     """TOML value → field value: arrays to tuples, int to float, "none" to None."""
-    args = _union_args(tp)
+    args = union_args(tp)
     if args:
         if value == _NONE and type(None) in args and str not in args:
             return None
@@ -322,7 +315,7 @@ def _typed_sweep(text: str, key: str, values: tuple, schema_cls: type) -> tuple:
             except ConfigError as err:
                 raise ConfigError(f"--sweep {text}: {err}") from None
         return values
-    numeric = [a for a in (_union_args(tp) or (tp,)) if a in (int, float)]
+    numeric = [a for a in (union_args(tp) or (tp,)) if a in (int, float)]
     if not numeric:
         raise ConfigError(f"--sweep {text}: {key} is not numeric "
                           f"(type {getattr(tp, '__name__', tp)})")
@@ -394,27 +387,12 @@ def _toml_value(v: Any) -> str:
     raise ConfigError(f"cannot write {v!r} ({type(v).__name__}) as a TOML value")
 
 
-def _to_tree(obj: Any) -> dict:
-    """Nested dict of a settings instance; None kept only where "none" reads back as None."""
-    if not dataclasses.is_dataclass(obj):
-        return dict(obj)
-    hints, out = typing.get_type_hints(type(obj)), {}
-    for f in dataclasses.fields(obj):
-        v = getattr(obj, f.name)
-        if dataclasses.is_dataclass(v):
-            v = _to_tree(v)
-        elif isinstance(v, tuple) and v and all(dataclasses.is_dataclass(x) for x in v):
-            v = [_to_tree(x) for x in v]
-        elif v is None and str in _union_args(hints[f.name]):
-            continue  # Optional[str]: leave unset, the default applies on reload
-        out[f.name] = v
-    return out
-
-
 def config_to_toml(config: Any) -> str:
     """TOML text of a settings instance or nested dict of scalars, strings and lists."""
     lines: list[str] = []
-    _write_table(_to_tree(config), [], lines)
+    tree = (settings_to_dict(config, toml=True) if dataclasses.is_dataclass(config)
+            else dict(config))
+    _write_table(tree, [], lines)
     return "\n".join(lines).lstrip("\n") + "\n"
 
 
