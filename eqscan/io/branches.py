@@ -38,17 +38,13 @@ import numpy as np
 from eqscan.continuation.branch import END_STATUS_MEANING, STEP_STATUS_MEANING
 from eqscan.continuation.equilibrium import EquilibriumBranch
 from eqscan._settings import settings_to_dict
+from eqscan.model import eom
 from eqscan.io.hdf5 import (atomic_h5, make_dimension, read_group, set_attrs, write_array,
                             write_json_attr, write_mask, write_table)
 from eqscan.io.provenance import provenance, write_provenance
 
 GROUP = "continuation/branches"
-STATE_COLUMNS = (("v", "1", "speed ratio V/V_e"), ("alpha_rad", "rad", "angle of attack"),
-                 ("beta_rad", "rad", "sideslip angle"), ("p_hat", "1", "roll rate pb/2V_e"),
-                 ("q_hat", "1", "pitch rate qc/2V_e"), ("r_hat", "1", "yaw rate rb/2V_e"),
-                 ("lef_cmd_deg", "deg", "leading-edge flap command"),
-                 ("lef_deg", "deg", "leading-edge flap"), ("theta_rad", "rad", "pitch angle"),
-                 ("phi_rad", "rad", "roll angle"))
+STATE_COLUMNS = eom.STATE_COLUMNS
 _POINT_COLUMNS = (("C_W", "1", "weight coefficient mg/(0.5 rho V_e^2 S)"),
                   ("C_T", "1", "thrust coefficient T/(0.5 rho V_e^2 S)"),
                   ("T_N", "N", "thrust m g C_T / C_W"),

@@ -31,13 +31,18 @@ import h5py
 import numpy as np
 
 from eqscan.io.hdf5 import check_schema, make_dimension, write_array, write_mask
+from eqscan.model.eom import STATE_COLUMNS
 from eqscan.scan.grid import FLAG_MEANINGS
 from eqscan.scan.labels import equilibrium_labels
+from eqscan.scan.refine import Y_NAMES
 
-_STATE_COLUMNS = (("alpha_deg", "deg", "angle of attack"), ("beta_deg", "deg", "sideslip"),
-                  ("p_hat", "1", "roll rate pb/2V_e"), ("q_hat", "1", "pitch rate qc/2V_e"),
-                  ("r_hat", "1", "yaw rate rb/2V_e"), ("lef_cmd_deg", "deg", "flap command"),
-                  ("lef_deg", "deg", "leading-edge flap"))
+def _in_degrees(name: str, units: str, long_name: str) -> tuple[str, str, str]:
+    return (name[:-4] + "_deg", "deg", long_name) if units == "rad" else (name, units, long_name)
+
+
+# the 7th-order state y (refine.Y_NAMES) as the file stores it: angles in degrees
+_STATE_COLUMNS = tuple(_in_degrees(*{c[0]: c for c in STATE_COLUMNS}[name])
+                       for name in Y_NAMES)
 
 
 def sweep_dim(key: str) -> str:

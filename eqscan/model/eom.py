@@ -30,9 +30,16 @@ import jax.numpy as jnp
 from eqscan.model.aero import AeroModel, coefficients
 from eqscan.model.aircraft import NondimParams
 
-STATE_NAMES = ("v", "alpha_rad", "beta_rad", "p_hat", "q_hat", "r_hat",
-               "lef_cmd_deg", "lef_deg", "theta_rad", "phi_rad")
-STATE_UNITS = ("1", "rad", "rad", "1", "1", "1", "deg", "deg", "rad", "rad")
+#: (name, units, long name) of the ten states of x, in order: the one table of state
+#: columns that the result files' writers use (V_e: the reference speed of Eq. (1)).
+STATE_COLUMNS = (("v", "1", "speed ratio V/V_e"), ("alpha_rad", "rad", "angle of attack"),
+                 ("beta_rad", "rad", "sideslip angle"), ("p_hat", "1", "roll rate pb/2V_e"),
+                 ("q_hat", "1", "pitch rate qc/2V_e"), ("r_hat", "1", "yaw rate rb/2V_e"),
+                 ("lef_cmd_deg", "deg", "leading-edge flap command"),
+                 ("lef_deg", "deg", "leading-edge flap"), ("theta_rad", "rad", "pitch angle"),
+                 ("phi_rad", "rad", "roll angle"))
+STATE_NAMES = tuple(name for name, _, _ in STATE_COLUMNS)
+STATE_UNITS = tuple(units for _, units, _ in STATE_COLUMNS)
 
 
 class Controls(NamedTuple):

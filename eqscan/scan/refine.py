@@ -25,12 +25,13 @@ from eqscan._traced import persistent_jit
 from eqscan._settings import check_settings, setting
 from eqscan.model.aero import AeroModel, range_flags
 from eqscan.model.aircraft import Aircraft
-from eqscan.model.eom import Controls, lef_equilibrium_deg, rhs_speed_balanced, static_lef
+from eqscan.model.eom import (STATE_NAMES, Controls, lef_equilibrium_deg, rhs_speed_balanced,
+                              static_lef)
 from eqscan.scan.reduced import reduced_at_points, sigma
 from eqscan.solve.newton import newton
 from eqscan.solve.status import Status
 
-Y_NAMES = ("alpha_rad", "beta_rad", "p_hat", "q_hat", "r_hat", "lef_cmd_deg", "lef_deg")
+Y_NAMES = STATE_NAMES[1:8]       # α, β, p̂, q̂, r̂, δ_lc, δ_l: x without v, θ, φ
 
 
 @dataclasses.dataclass(frozen=True)
