@@ -102,3 +102,20 @@ def test_figure_jobs_run_in_worker_processes_in_order():
     from eqscan.plot.parallel import run_jobs
     jobs = [(operator.add, (i, 10)) for i in range(5)]
     assert run_jobs(jobs, workers=2) == run_jobs(jobs, workers=1) == [10, 11, 12, 13, 14]
+
+
+
+def _dies_in_a_worker(x):
+    import multiprocessing
+    import os
+    if multiprocessing.parent_process() is not None:
+        os._exit(3)                   # as a worker that cannot import eqscan would
+    return x
+
+
+def test_a_dying_worker_falls_back_to_drawing_in_this_process():
+    """A worker that dies breaks the pool; run_jobs then draws every job here instead of
+    waiting for replacement workers (multiprocessing.Pool would wait for ever)."""
+    from eqscan.plot.parallel import run_jobs
+    jobs = [(_dies_in_a_worker, (i,)) for i in range(3)]
+    assert run_jobs(jobs, workers=2) == [0, 1, 2]

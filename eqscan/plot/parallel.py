@@ -8,16 +8,22 @@ drawn from the file alone, so they are independent jobs. The workers are forked 
 stages, so the server imports matplotlib and eqscan.plot while the stages compute);
 the server is a fresh single-threaded interpreter, never a fork of the JAX process (a
 fork of a multithreaded process may deadlock). With one CPU, or ``workers <= 1``, the
-jobs run in this process.
+jobs run in this process, and so they do, with a warning, when a worker cannot start or
+dies (the pool is then broken; it never waits for a replacement).
 """
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import signal
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 _PRELOAD = ["eqscan.plot.all"]
 
@@ -65,5 +71,11 @@ def run_jobs(jobs: Sequence[tuple[Callable, tuple]], workers: int | None = None)
     workers = min(workers, len(jobs))
     if workers <= 1:
         return [_call(job) for job in jobs]
-    with _context().Pool(workers, initializer=_ignore_sigint) as pool:
-        return pool.starmap(_call, [(job, os.getcwd()) for job in jobs], chunksize=1)
+    cwd = os.getcwd()
+    try:
+        with ProcessPoolExecutor(workers, mp_context=_context(),
+                                 initializer=_ignore_sigint) as pool:
+            return list(pool.map(_call, jobs, [cwd] * len(jobs)))
+    except BrokenProcessPool as exc:     # a worker could not start or died: draw them here
+        log.warning("figure workers failed (%s); drawing the figures in this process", exc)
+        return [_call(job) for job in jobs]
