@@ -13,7 +13,8 @@ key holds everything that can change the trace: the caller's ``key`` (for the ke
 the table hash and fit settings of :func:`eqscan._cache.fit_key` and the solver
 settings), a hash of eqscan's own source files, the versions of jax and jaxlib, the
 backend, the x64 flag, and the structure, shapes and dtypes of the arguments. Closed-over
-arrays must be determined by ``key`` (the fitted tables are, by their hash). Files live in
+arrays must be determined by ``key`` (the fitted tables are, by their hash), and so must
+any code outside eqscan that the function calls. Files live in
 ``<compilation cache dir>/eqscan_traced/``; without a compilation cache directory (e.g.
 ``EQSCAN_JAX_CACHE=off``) :func:`persistent_jit` is plain :func:`jax.jit`.
 """

@@ -27,6 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import eqscan  # noqa: F401  (float64)
+from eqscan._cache import cached
+from eqscan._traced import persistent_jit
 from eqscan.continuation.branch import (STEP_STATUS_MEANING, Branch, EndStatus, SpecialPoint,
                                         StepStatus)
 from eqscan.continuation.settings import ContinuationSettings
@@ -99,9 +101,8 @@ def _eigenvalues(f, eig_fn, z, jac, x_scale, args):
     return jnp.sort(jnp.asarray(ev, jnp.complex128))
 
 
-@functools.partial(jax.jit, static_argnames=("f", "eig_fn"))
-def _solve_point(f, eig_fn, z_guess, border, target, fix_lam, t_ref, x_scale, args,
-                 tol, max_iter, extra_iter) -> SolvedPoint:
+def _solve_point_impl(f, eig_fn, z_guess, border, target, fix_lam, t_ref, x_scale, args,
+                      tol, max_iter, extra_iter) -> SolvedPoint:
     """Corrector + tangent + eigenvalues at one point (the one jitted call per step)."""
     z, r, jac, it = _newton(f, z_guess, border, target, fix_lam, x_scale, args,
                             tol, max_iter, extra_iter)
@@ -113,6 +114,32 @@ def _solve_point(f, eig_fn, z_guess, border, target, fix_lam, t_ref, x_scale, ar
                        jnp.where(residual <= tol, StepStatus.OK, StepStatus.CORRECTOR_MAX_ITER))
     ev = _eigenvalues(f, eig_fn, z, jac, x_scale, args)
     return SolvedPoint(z, tangent, ev, residual, it, status)
+
+
+_solve_point = jax.jit(_solve_point_impl, static_argnames=("f", "eig_fn"))
+
+
+def _qualified_name(fn) -> str | None:
+    """``module.qualname`` of a module-level function of eqscan (the same in every process,
+    its code covered by the source hash of :mod:`eqscan._traced`), else None (a lambda, a
+    closure, a partial, a function outside eqscan)."""
+    qualname, module = getattr(fn, "__qualname__", None), getattr(fn, "__module__", None)
+    if (not qualname or not module or "<" in qualname
+            or not (module == "eqscan" or module.startswith("eqscan."))):
+        return None
+    return f"{module}.{qualname}"
+
+
+def corrector(f, eig_fn) -> Callable:
+    """The jitted corrector of ``(f, eig_fn)``, called with the arguments of
+    :func:`_solve_point` after those two. For module-level functions (everything else in
+    ``args``) it is kept traced across processes (:func:`eqscan._traced.persistent_jit`,
+    keyed by their names): a warm run does not trace the model again."""
+    names = (_qualified_name(f), None if eig_fn is None else _qualified_name(eig_fn))
+    if names[0] is None or (eig_fn is not None and names[1] is None):
+        return functools.partial(_solve_point, f, eig_fn)
+    return cached("continuation.corrector", names, lambda: persistent_jit(
+        functools.partial(_solve_point_impl, f, eig_fn), "corrector", names))
 
 
 @dataclass(frozen=True)
@@ -129,8 +156,9 @@ class _Solver:
         s = self.settings
         # fixed dtypes (no weak Python scalars) so that every call hits one compilation
         target, fix_lam = np.float64(target), np.bool_(fix_lam)
-        out = _solve_point(self.f, self.eig_fn, z_guess, border, target, fix_lam, t_ref,
-                           self.x_scale, self.args, s.newton_tol, s.newton_max_iter, extra_iter)
+        out = corrector(self.f, self.eig_fn)(z_guess, border, target, fix_lam, t_ref,
+                                             self.x_scale, self.args, s.newton_tol,
+                                             s.newton_max_iter, extra_iter)
         return SolvedPoint(*jax.device_get(out))
 
     def step(self, pt: SolvedPoint, ds: float, z_guess=None, polish: bool = False) -> SolvedPoint:
