@@ -163,22 +163,22 @@ def _scan(config, out, *extra):
 
 def test_signal_during_the_final_write_aborts_it_and_resume_finishes(config, tmp_path,
                                                                      monkeypatch, capsys):
-    import eqscan.study as study
+    import eqscan.results as writers     # the study writes each stage through these
     ref, out = tmp_path / "ref.h5", tmp_path / "out.h5"
     assert _scan(config, ref) == 0
-    original = study.write_scan
+    original = writers.write_scan
 
     for sig, code in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
         def interrupted(*args, **kwargs):
             os.kill(os.getpid(), sig)        # arrives while HDF5 is writing
             time.sleep(0.05)
             return original(*args, **kwargs)
-        monkeypatch.setattr(study, "write_scan", interrupted)
+        monkeypatch.setattr(writers, "write_scan", interrupted)
         assert _scan(config, out) == code
         assert not out.exists()
         assert (tmp_path / "out.h5.partial").is_dir()
         assert not list(tmp_path.glob(".out.h5.tmp*"))
-    monkeypatch.setattr(study, "write_scan", original)
+    monkeypatch.setattr(writers, "write_scan", original)
     capsys.readouterr()
     assert _scan(config, out, "--resume") == 0
     _assert_same_file(ref, out)
@@ -186,11 +186,11 @@ def test_signal_during_the_final_write_aborts_it_and_resume_finishes(config, tmp
 
 def test_a_failing_final_write_is_one_error_and_keeps_the_chunks(config, tmp_path,
                                                                 monkeypatch, capsys):
-    import eqscan.study as study
+    import eqscan.results as writers     # the study writes each stage through these
 
     def disk_full(*args, **kwargs):
         raise OSError(28, "No space left on device")
-    monkeypatch.setattr(study, "write_scan", disk_full)
+    monkeypatch.setattr(writers, "write_scan", disk_full)
     out = tmp_path / "out.h5"
     assert _scan(config, out) == 2
     err = capsys.readouterr().err
