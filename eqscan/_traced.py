@@ -76,6 +76,7 @@ def persistent_jit(fn: Callable, name: str, key: tuple[Hashable, ...] | None) ->
         flat_call, out_tree = loaded[sig]
         return jax.tree_util.tree_unflatten(out_tree, flat_call(*leaves))
 
+    call.jitted = jitted            # the plain jit, for lower()/cost analysis
     return call
 
 

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from eqscan._cache import cached, fit_key
+from eqscan._traced import persistent_jit
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.model.aero import AeroModel, range_flags
 from eqscan.model.aircraft import NondimParams
@@ -151,19 +152,23 @@ def make_block_fn(aero: AeroModel):
     and redone at every point, and the flags are recomputed inside each masked output:
     split, each is done once (≈ 4× faster on CPU; see docs/performance.md).
     """
-    return cached("scan.block_fn", fit_key(aero), lambda: _build_block_fn(aero))
+    key = fit_key(aero)
+    return cached("scan.block_fn", key, lambda: _build_block_fn(aero, key))
 
 
-def _build_block_fn(aero: AeroModel):
+def _build_block_fn(aero: AeroModel, key: tuple | None = None):
+    """The three stages; the first two kept traced across processes under the fit's
+    ``key`` (:func:`eqscan._traced.persistent_jit`), the third jitted in place."""
     def axes(alpha_rad, beta_rad, u3, P):
         return block_axes(aero, P, alpha_rad, beta_rad, Controls.from_vector(u3))
-    axes_fn = jax.jit(jax.vmap(axes, in_axes=(None, None, 0, None)))
-    raw_fn = jax.jit(jax.vmap(block_raw, in_axes=(None, 0)))
+    axes_fn = persistent_jit(jax.vmap(axes, in_axes=(None, None, 0, None)), "scan_axes", key)
+    raw_fn = persistent_jit(jax.vmap(block_raw, in_axes=(None, 0)), "scan_raw", key)
     masked_fn = jax.jit(jax.vmap(block_masked), donate_argnums=0)   # in place
 
     def fn(alpha_rad, beta_rad, U, P):
         return masked_fn(raw_fn(P, axes_fn(alpha_rad, beta_rad, U, P)))
-    fn.stages = (axes_fn, raw_fn, masked_fn)      # for cost analysis (benchmarks)
+    # for cost analysis (benchmarks): the plain jitted stages
+    fn.stages = tuple(getattr(f, "jitted", f) for f in (axes_fn, raw_fn, masked_fn))
     return fn
 
 
