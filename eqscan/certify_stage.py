@@ -24,11 +24,11 @@ from eqscan.io.scan_file import read_seeds
 log = logging.getLogger(__name__)
 
 
-def scan_equilibria(scan: dict | None, seeds) -> tuple[np.ndarray, dict] | None:
-    """(controls (K, 3), equilibria with y (N, 7), root, control_index) of this run's scan,
-    else of the scan file ``seeds``, else None."""
+def scan_equilibria(scan, seeds) -> tuple[np.ndarray, dict] | None:
+    """(controls (K, 3), equilibria with y (N, 7), root, control_index) of this run's scan
+    (a :class:`~eqscan.results.ScanEquilibria`), else of the scan file ``seeds``, else None."""
     if scan is not None:
-        return scan["controls"], scan["equilibria"]
+        return scan.controls_deg, scan.equilibria
     if seeds is None:
         return None
     with reading(seeds):

@@ -46,8 +46,12 @@ def _default_out(config_path: str) -> Path:
 
 
 def _cmd_run(args, stages=None) -> int:
-    from eqscan.study import run_study
-    config, tree, origin = _load(args)
+    from eqscan.timings import Timings, process_age_s
+    timings = Timings()
+    with timings.phase("imports + configuration") as p:
+        p.wall_s = process_age_s()      # the interpreter's start and `import eqscan.cli`
+        from eqscan.study import run_study
+        config, tree, origin = _load(args)
     if stages == ("scan", "continuation"):     # eqscan continue: scan only for scan seeds
         from eqscan.continuation_runs import needs_scan
         stages = stages if needs_scan(config.continuation) else ("continuation",)
@@ -61,6 +65,9 @@ def _cmd_run(args, stages=None) -> int:
         return _cmd_share(args, config, out, stages, sweeps, tree, origin)
     check_output_target(out, args.overwrite)      # before the log file is opened beside it
     _start_logging(args, out)
+    if not getattr(args, "no_figures", False):
+        from eqscan.plot.parallel import start_workers
+        start_workers()             # the figure workers' imports overlap the stages
     from eqscan.study import default_execution
     execution = default_execution(config)
     executor = _executor(args) or execution.executor
@@ -70,10 +77,11 @@ def _cmd_run(args, stages=None) -> int:
                          base_tree=tree, origin=origin,
                          overwrite=args.overwrite, resume=args.resume, quiet=args.quiet,
                          seeds=getattr(args, "seeds", None),
-                         branches_file=getattr(args, "branches", None), execution=execution)
+                         branches_file=getattr(args, "branches", None), execution=execution,
+                         timings=timings)
     finally:
         getattr(executor, "shutdown", lambda: None)()
-    return _finish(args, path)
+    return _finish(args, path, timings)
 
 
 def _executor(args):
@@ -107,23 +115,36 @@ def _cmd_share(args, config, out, stages, sweeps, tree, origin) -> int:
 def _cmd_merge(args) -> int:
     """``eqscan merge SHARE... -o OUT``: the shares' chunks into the finished study."""
     from eqscan.shards import merge_shares
+    from eqscan.timings import Timings
     path = merge_shares(args.shares, args.output, overwrite=args.overwrite, quiet=args.quiet)
-    return _finish(args, path)
+    return _finish(args, path, Timings())
 
 
-def _finish(args, path: Path) -> int:
-    """After a study: say so, draw its figures, print its summary."""
+def _finish(args, path: Path, timings) -> int:
+    """After a study: say so, draw its figures, print its summary (and, with ``--timings``,
+    the time of every phase)."""
     if not args.quiet:
         print(f"wrote {path}", file=sys.stderr)
     if not getattr(args, "no_figures", False):
-        from eqscan.plot.all import plot_all
-        for png in plot_all(path, args.figures or None):
-            if not args.quiet:
-                print(f"wrote {png}", file=sys.stderr)
+        _figures(path, args, timings)
     if not args.quiet:
         from eqscan.info import summary
         print(summary(path))
+    if getattr(args, "timings", False):
+        print(timings.table(), file=sys.stderr)
     return 0
+
+
+def _figures(path: Path, args, timings) -> None:
+    """Every figure of the written file, then its ``/timings`` with the figures' row."""
+    from eqscan.io.timings_file import replace_timings
+    from eqscan.timings import COLUMNS
+    with timings.phase("figures"):
+        from eqscan.plot.all import plot_all
+        for png in plot_all(path, args.figures or None, workers=None):
+            if not args.quiet:
+                print(f"wrote {png}", file=sys.stderr)
+    replace_timings(path, timings.columns(), COLUMNS)
 
 
 def _cmd_bifurcation(args) -> int:
@@ -207,7 +228,7 @@ def _cmd_plot(args) -> int:
     from eqscan.plot.all import plot_all
     check_result_file(args.file, "results")
     with reading(args.file):
-        pngs = plot_all(args.file, args.output)
+        pngs = plot_all(args.file, args.output, workers=None)
     if not pngs:
         raise ResultFileError(f"{args.file}: holds no scan fields, branches or multistart "
                               f"to draw")
@@ -240,6 +261,8 @@ def _study_parser(sub, name: str, help_text: str):
     p.add_argument("--figures", metavar="DIR", help="figure folder (default <output>_figures)")
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary")
+    p.add_argument("--timings", action="store_true",
+                   help="print the time of every phase (always stored in /timings)")
     p.add_argument("--max-memory-gib", type=float, metavar="GIB",
                    help="refuse a study estimated to need more memory (default: half the RAM)")
     p.add_argument("--max-disk-gib", type=float, metavar="GIB",
@@ -427,14 +450,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def enable_compilation_cache() -> None:
     """Persist XLA compilations across runs (a second run skips most of the ~40 s of
-    compiling): ``$EQSCAN_JAX_CACHE`` (empty or "off" disables), else ~/.cache/eqscan/jax."""
+    compiling): ``$EQSCAN_JAX_CACHE`` (empty or "off" disables), else ~/.cache/eqscan/jax.
+    Compilations shorter than ``$EQSCAN_JAX_CACHE_MIN_COMPILE_S`` (default 1 s) are not
+    stored (the tests set 0: their many small kernels are compiled again by every
+    subprocess otherwise)."""
     import os
 
     import jax
     path = os.environ.get("EQSCAN_JAX_CACHE", str(Path.home() / ".cache" / "eqscan" / "jax"))
     if path and path.lower() != "off":
         jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                          float(os.environ.get("EQSCAN_JAX_CACHE_MIN_COMPILE_S", "1.0")))
 
 
 # OSError last: any file-system failure not met by a check (it names the file), never a

@@ -56,9 +56,10 @@ def run_share(config: StudyConfig, out_path: str | Path, share: Share, *,
         store = study_store(store_dir, config, sweeps, hashes)
         execution = Execution(executor or default_execution(config).executor, share)
         if "scan" in stages:
-            run_scan_stage(cases, store, resume, quiet, aero_cache, execution)
+            run_scan_stage(cases, store, resume, quiet, aero_cache, execution=execution)
         if "multistart" in stages:
-            run_multistart_stage(cases, None, store, resume, quiet, aero_cache, execution)
+            run_multistart_stage(cases, None, store, resume, quiet, aero_cache,
+                                 execution=execution)
         manifest = {"share": share.index, "count": share.count, "config_hash": store.config_hash,
                     "config": config_to_toml(config), "stages": list(stages),
                     "sweeps": [[k, list(v)] for k, v in sweeps], "units": execution.units}

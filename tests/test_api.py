@@ -56,7 +56,7 @@ def test_every_public_name_is_importable_documented_and_in_api_md():
     ("read_result", ["path"]),
     ("run_study", ["config", "out_path", "stages", "sweeps", "base_tree", "origin",
                    "overwrite", "resume", "quiet", "seeds", "branches_file", "limits",
-                   "execution"]),
+                   "execution", "timings"]),
 ])
 def test_signatures_are_pinned(name, params):
     assert list(inspect.signature(getattr(eqscan, name)).parameters) == params

@@ -14,7 +14,6 @@ from eqscan.scan.driver import ScanSettings, scan
 from eqscan.scan.grid import (FLAG_COS_ALPHA, FLAG_OUT_OF_TABLE, UNUSABLE, GridSettings,
                               block_fields, crossing_cells)
 from eqscan.scan.reduced import reduced_at_points
-from eqscan.scan.refine import RefineSettings
 from eqscan.solve.newton import newton
 from eqscan.solve.status import Status
 

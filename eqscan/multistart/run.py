@@ -35,7 +35,7 @@ from eqscan.multistart import equilibrium as eq
 from eqscan.multistart.cluster import cluster_states, is_symmetric
 from eqscan.multistart.deflation import DeflationSettings
 from eqscan.multistart.starts import MultistartGrid, StartChunks, grid_starts, sobol_starts
-from eqscan.solve.batched import BatchSettings, solve_batch
+from eqscan.solve.batched import BatchSettings
 from eqscan.solve.sharded import solve_batch_on_devices
 from eqscan.solve.status import Status, status_counts
 

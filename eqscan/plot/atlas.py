@@ -114,8 +114,13 @@ def plot_atlas_sheet(path, out_png, sheet: int = 0) -> Path:
     return save_png(fig, out_png, 120)
 
 
+def atlas_jobs(path, out_dir) -> list[tuple]:
+    """``[(plot function, args)]`` of every atlas figure of ``path`` into ``out_dir``."""
+    out_dir = Path(out_dir)
+    return [(plot_atlas_counts, (path, out_dir / "atlas_counts.png")),
+            (plot_atlas_sheet, (path, out_dir / "atlas_sheet.png"))]
+
+
 def plot_atlas(path, out_dir) -> list[Path]:
     """Every atlas figure of ``path`` into ``out_dir``."""
-    out_dir = Path(out_dir)
-    return [plot_atlas_counts(path, out_dir / "atlas_counts.png"),
-            plot_atlas_sheet(path, out_dir / "atlas_sheet.png")]
+    return [fn(*args) for fn, args in atlas_jobs(path, out_dir)]
