@@ -108,6 +108,8 @@ def test_killed_run_resumes_to_the_same_result(config, tmp_path, capsys, monkeyp
 
 
 def test_plot_and_info_from_the_file(config, tmp_path, capsys):
+    import jax
+    jax.clear_caches()      # earlier tests compiled the scan in this process: make it load
     out = tmp_path / "o.h5"
     assert cli.main(["scan", str(config), "-o", str(out), "-q", "--timings",
                      "--figures", str(tmp_path / "run_figs"), *_sets()]) == 0
