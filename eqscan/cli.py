@@ -155,11 +155,11 @@ def _cmd_bifurcation(args) -> int:
     check_output_target(out, args.overwrite)
     with OutputLock(out):
         res = run_bifurcation(config, out, overwrite=args.overwrite)
-    print(f"wrote {out}: {len(res.diagrams)} diagram(s), {len(res.curves)} curve(s)",
-          file=sys.stderr)
+    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    say(f"wrote {out}: {len(res.diagrams)} diagram(s), {len(res.curves)} curve(s)")
     if not args.no_figures:
         for png in plot_bifurcation(out, args.figures or out.with_name(out.stem + "_figures")):
-            print(f"wrote {png}", file=sys.stderr)
+            say(f"wrote {png}")
     return 0
 
 
@@ -183,22 +183,36 @@ def _cmd_census(args) -> int:
     return 0
 
 
-def _add_census_command(sub) -> None:
-    p = sub.add_parser("census", help="branch census at one control setting: every multistart "
-                                      "equilibrium continued in thrust and C_W, connectivity")
+def _job_parser(sub, name: str, help_text: str, func):
+    """A command that computes one result file (and its figures) from a configuration, with
+    the options every such command shares (bifurcation, census, atlas)."""
+    p = sub.add_parser(name, help=help_text)
     p.add_argument("config")
     p.add_argument("-o", "--output", help="result file (default out/<config>.h5)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing result file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
     p.add_argument("--aerodata", help="table directory")
+    p.add_argument("--figures", help="figure folder (default <output>_figures)")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress")
+    p.set_defaults(func=func)
+    return p
+
+
+def _add_job_commands(sub) -> None:
+    _job_parser(sub, "bifurcation", "one- and two-parameter bifurcation diagrams of the "
+                                    "[bifurcation] starts in the controls", _cmd_bifurcation)
+    p = _job_parser(sub, "census", "branch census at one control setting: every multistart "
+                                   "equilibrium continued in thrust and C_W, connectivity",
+                    _cmd_census)
     p.add_argument("--multistart", metavar="FILE.h5",
                    help="take the equilibria from this multistart file instead of running one")
     p.add_argument("--seeds", metavar="SCAN.h5",
                    help="compare the zero-gravity ends with this scan's equilibria")
-    p.add_argument("--figures", help="figure folder (default <output>_figures)")
-    p.add_argument("--no-figures", action="store_true", help="write no figures")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress")
-    p.set_defaults(func=_cmd_census)
+    p = _job_parser(sub, "atlas", "every equilibrium over the [atlas] grid of controls, "
+                                  "thrust and aircraft parameters (docs/atlas.md)", _cmd_atlas)
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run from its last finished case")
 
 
 def _cmd_atlas(args) -> int:
@@ -401,30 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--branches", metavar="FILE.h5",
                    help="cross-check against the continuation branches of this file")
     p.set_defaults(func=lambda a: _cmd_run(a, stages=("multistart",)))
-    p = sub.add_parser("bifurcation", help="one- and two-parameter bifurcation diagrams of the "
-                                           "[bifurcation] starts in the controls")
-    p.add_argument("config")
-    p.add_argument("-o", "--output", help="result file (default out/<config>.h5)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing result file")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
-    p.add_argument("--aerodata", help="table directory")
-    p.add_argument("--figures", help="figure folder (default <output>_figures)")
-    p.add_argument("--no-figures", action="store_true", help="write no figures")
-    p.set_defaults(func=_cmd_bifurcation)
-    _add_census_command(sub)
-    p = sub.add_parser("atlas", help="every equilibrium over the [atlas] grid of controls, "
-                                     "thrust and aircraft parameters (docs/atlas.md)")
-    p.add_argument("config")
-    p.add_argument("-o", "--output", help="result file (default out/<config>.h5)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing result file")
-    p.add_argument("--resume", action="store_true",
-                   help="continue an interrupted run from its last finished case")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key")
-    p.add_argument("--aerodata", help="table directory")
-    p.add_argument("--figures", help="figure folder (default <output>_figures)")
-    p.add_argument("--no-figures", action="store_true", help="write no figures")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress")
-    p.set_defaults(func=_cmd_atlas)
+    _add_job_commands(sub)
     p = sub.add_parser("bench", help="benchmark harness (= python -m eqscan.bench)")
     p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the harness, e.g. --quick")
     p.set_defaults(func=_cmd_bench)

@@ -17,31 +17,14 @@ import numpy as np
 import pytest
 
 from eqscan import cli
+from _distributed import TINY_STUDY
 from _small import small_sets
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
-TINY = """stages = ["scan", "continuation", "multistart"]
-[scan.grid]
-alpha_min_deg = 30.0
-alpha_max_deg = 40.0
-beta_min_deg = -20.0
-beta_max_deg = 16.0
-step_deg = 0.25
-chunk_rows = 8
-[multistart]
-chunk_size = 64
-[multistart.grid]
-v_count = 2
-alpha_count = 3
-beta_count = 3
-omega_count = 2
-theta_count = 2
-phi_count = 3
-[multistart.solve]
-pool_size = 64
-"""
+TINY = TINY_STUDY.replace('stages = ["scan", "multistart"]',
+                        'stages = ["scan", "continuation", "multistart"]', 1)
 VARYING_ROOT_ATTRS = {"created_utc", "command_line"}
 VARYING_ATTRS = {"timing"}                 # wall-clock seconds of the multistart
 
