@@ -11,6 +11,7 @@ from eqscan._settings import ConfigError
 from eqscan.atlas.core import (AtlasFamily, Found, Outcome, PerCaseMultistart, atlas_plan,
                                run_in_memory)
 from eqscan.atlas.settings import AtlasSettings, multistart_cases
+from eqscan.multistart.completeness import completeness_report, report_numbers
 from eqscan.multistart.run import MultistartSettings, System, run_core
 from eqscan.solve.batched import BatchSettings
 
@@ -45,8 +46,10 @@ def _family(axes, starts=None):
         return System(_residual, (jnp.asarray(grid[j]),), np.ones(2), lambda s: s)
 
     def multistart_one(j):
-        c = run_core(system_at(j), starts, MS)["clusters"]
-        return {"x": c["x"], "count": c["count"]}
+        r = run_core(system_at(j), starts, MS)
+        return {"x": r["clusters"]["x"], "count": r["clusters"]["count"],
+                "completeness": report_numbers(completeness_report(r["per_start"],
+                                                                   r["clusters"]))}
 
     def describe(j, x):
         stable = (x[:, 0] > 0) & (3 * x[:, 1] ** 2 - 3 > 0) if len(x) else np.zeros(0, bool)
@@ -251,3 +254,22 @@ def test_shipped_atlas_configs_load(name, shape, stride):
     assert cfg.atlas.shape == shape and cfg.atlas.multistart_stride == stride
     assert [d.key for d in cfg.atlas.dimensions] == ["controls.de_deg", "controls.dr_deg"]
     assert cfg.multistart.thrust_fraction == 0.2
+
+
+def test_the_multistarts_completeness_reports_are_in_the_file(manufactured, tmp_path):
+    """Each multistarted case's completeness report (the same numbers as a plain run of its
+    multistart) is in /atlas as ms_<name>; the other cases hold NaN."""
+    import h5py
+    _write(manufactured, tmp_path / "a.h5")
+    fam = _family((P1, P2))
+    ran = manufactured["multistarted"].reshape(-1)
+    assert 0 < ran.sum() < ran.size
+    with h5py.File(tmp_path / "a.h5", "r") as f:
+        n_conv = f["atlas/ms_n_converged"][()].reshape(-1)
+        gt = f["atlas/ms_good_turing_missing"][()].reshape(-1)
+    assert np.all(np.isnan(n_conv[~ran])) and np.all(np.isnan(gt[~ran]))
+    for j in np.flatnonzero(ran):
+        want = fam.multistart([int(j)]).compute_block(0)["completeness"]
+        np.testing.assert_equal([n_conv[j], gt[j]],     # NaN = NaN: no start converged
+                                [want["n_converged"], want["good_turing_missing"]])
+    assert np.nanmax(n_conv) > 0          # some multistarted case has roots (p1 > 0)

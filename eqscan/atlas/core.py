@@ -85,8 +85,9 @@ class AtlasFamily:
     ``residual`` object for every case, its data in ``args``, so nothing recompiles);
     ``blend(args_i, args_j, s)`` (traced) the data at s ∈ [0, 1] on the segment between two
     cases; ``multistart(cases)`` a job over those cases (``n_blocks``, ``compute_block(i)``,
-    ``finish(blocks)`` → per case ``{"x": (K, n), "count": (K,)}``; see
-    :class:`PerCaseMultistart`);
+    ``finish(blocks)`` → per case ``{"x": (K, n), "count": (K,)}`` and optionally
+    ``"completeness"``, a flat dict of numbers (the multistart's completeness report, carried
+    to the file per case); see :class:`PerCaseMultistart`);
     ``describe(j, x)`` per-equilibrium columns of states x (K, n) at case j, at least
     ``stable`` and ``spin`` (bool); ``same_tol`` the distance (X / x_scale) within which
     two states are one equilibrium.
@@ -151,6 +152,7 @@ class _State:
         self.found = [[] for _ in range(n_cases)]       # Found per equilibrium
         self.source = [[] for _ in range(n_cases)]      # case it was found from (-1)
         self.multistarted: list[int] = []
+        self.completeness: dict[int, dict] = {}     # the multistart's report, per case
         self.processed: dict[tuple[int, int], int] = {}
         self.claimed: dict[tuple[int, int], set] = {}
         self.reached: dict[tuple[int, int], dict[int, int]] = {}   # (i, j): {k at j: e at i}
@@ -336,6 +338,18 @@ def _merge_multistart(family, state: _State, cases: list[int], blocks: list[dict
         for x in np.asarray(b["x"]).reshape(-1, state.n):
             state.add(j, x, Found.MULTISTART, -1, _distance_to(family, j))
         state.multistarted.append(j)
+        state.completeness[j] = dict(b.get("completeness", {}))
+
+
+def _completeness_grid(state: _State) -> dict[str, np.ndarray]:
+    """Each number of the multistarts' completeness reports as an (n_cases,) array, NaN at
+    the cases without a multistart (the last report of a case counts)."""
+    keys = sorted({k for rep in state.completeness.values() for k in rep})
+    out = {k: np.full(len(state.x), np.nan) for k in keys}
+    for j, rep in state.completeness.items():
+        for k, v in rep.items():
+            out[k][j] = float(v)
+    return out
 
 
 def _merge_round(family, state: _State, targets: list[int], todos: list, blocks) -> bool:
@@ -452,6 +466,7 @@ def finish(family: AtlasFamily, axes, state: _State, rounds: int, left: int) -> 
         "source_case": grid(source), "columns": {k: grid(v) for k, v in columns.items()},
         "counts": {k: grid(v.astype(np.int64)) for k, v in counts.items()},
         "multistarted": grid(multistarted),
+        "completeness": {k: grid(v) for k, v in _completeness_grid(state).items()},
         "tracks": {"src_case": tracks[:, 0], "src_eq": tracks[:, 1], "dst_case": tracks[:, 2],
                    "outcome": tracks[:, 3].astype(np.int8), "dst_eq": tracks[:, 4]},
         "folds": {"src_case": np.array([f[0] for f in folds], np.int64),

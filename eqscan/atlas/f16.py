@@ -30,6 +30,7 @@ from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft
 from eqscan.multistart import equilibrium as eq
 from eqscan.multistart.augment import augment
+from eqscan.multistart.completeness import report_numbers
 from eqscan.multistart.cases import Cases, multistart_cases_job
 from eqscan.multistart.equilibrium import TrimProblem
 from eqscan.multistart.run import MultistartSettings, System, describe_clusters, multistart_job
@@ -86,8 +87,10 @@ class CasesMultistart:
 
     def finish(self, blocks: list[dict]) -> list[dict]:
         """Each case's clusters, with deflation's roots when ``[multistart.deflation]`` is
-        enabled (:func:`~eqscan.multistart.augment.augment`; their ``count`` is 0)."""
-        return [{"x": r["clusters"]["x"], "count": r["clusters"]["count"]}
+        enabled (:func:`~eqscan.multistart.augment.augment`; their ``count`` is 0), and the
+        numbers of its completeness report."""
+        return [{"x": r["clusters"]["x"], "count": r["clusters"]["count"],
+                 "completeness": report_numbers(r["completeness"])}
                 for r in (augment(self.job.job, r, j)
                           for j, r in enumerate(self.job.finish(blocks)))]
 

@@ -17,6 +17,8 @@
                                  omega_radps, … (dims…, equilibrium) per equilibrium
       n_equilibria, n_stable, n_spin, n_multistart, n_continuation (dims…)
       multistarted (dims…)       uint8 mask: a multistart ran at this case
+      ms_<name> (dims…)          the multistart's completeness report per case (n_converged,
+                                 f1, good_turing_missing, chao1_unseen, …; NaN: no multistart)
       tracks/                    table (row): src_case, src_eq, dst_case, dst_eq, outcome
                                  (flags: present_newton, present_arclength, ends_at_fold,
                                  unresolved, present_reverse)
@@ -91,6 +93,9 @@ def write_atlas(root: h5py.Group, atlas: dict, dims: list[Dimension],
         write_array(g, name, atlas["counts"][name], units="1", long_name=long, dims=per_case)
     write_mask(g, "multistarted", atlas["multistarted"], {0: "false", 1: "true"},
                long_name="a multistart ran at this case", dims=per_case)
+    for name, v in atlas.get("completeness", {}).items():
+        write_array(g, f"ms_{name}", v, units="1", dims=per_case,
+                    long_name=f"multistart completeness report: {name} (NaN: no multistart)")
     _write_tracks(g, atlas["tracks"])
     _write_folds(g, atlas["folds"], atlas["unknown_names"])
     set_attrs(g, {"eqscan_kind": "atlas", "dimensions": list(names),

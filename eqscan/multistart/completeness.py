@@ -97,3 +97,9 @@ def _mcallester_schapire(basins, n: int, delta: float) -> float:
     bound = good_turing_missing_mass(basins, n) + (2 * 2 ** 0.5 + 3 ** 0.5) * np.sqrt(
         np.log(3.0 / delta) / n)
     return float(min(1.0, bound))
+
+
+def report_numbers(report: dict) -> dict[str, float]:
+    """The scalar entries of a :func:`completeness_report` (``basins`` left out), e.g. for
+    one row per case of an atlas."""
+    return {k: float(v) for k, v in report.items() if np.ndim(v) == 0}
