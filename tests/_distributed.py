@@ -29,12 +29,15 @@ VARYING_ATTRS = {"timing"}                 # wall-clock seconds of the multistar
 
 
 def datasets(path) -> dict:
-    """Every dataset of the file and every attribute that does not time or name the run."""
+    """Every dataset of the file and every attribute that does not time or name the run
+    (``/timings`` left out: the wall-clock time of each phase)."""
     out = {}
     with h5py.File(path, "r") as f:
         out["/attrs"] = {k: v for k, v in f.attrs.items() if k not in VARYING_ROOT_ATTRS}
 
         def visit(name, obj):
+            if name == "timings" or name.startswith("timings/"):   # wall-clock seconds
+                return
             out[name + "/attrs"] = {k: v for k, v in obj.attrs.items() if k not in
                                     ("DIMENSION_LIST", "REFERENCE_LIST", *VARYING_ATTRS)}
             if isinstance(obj, h5py.Dataset):
