@@ -28,12 +28,12 @@ VARYING_ROOT_ATTRS = {"created_utc", "command_line", "jax_devices", "hostname"}
 VARYING_ATTRS = {"timing"}                 # wall-clock seconds of the multistart
 
 
-def datasets(path) -> dict:
+def datasets(path, varying_root=VARYING_ROOT_ATTRS) -> dict:
     """Every dataset of the file and every attribute that does not time or name the run
     (``/timings`` left out: the wall-clock time of each phase)."""
     out = {}
     with h5py.File(path, "r") as f:
-        out["/attrs"] = {k: v for k, v in f.attrs.items() if k not in VARYING_ROOT_ATTRS}
+        out["/attrs"] = {k: v for k, v in f.attrs.items() if k not in varying_root}
 
         def visit(name, obj):
             if name == "timings" or name.startswith("timings/"):   # wall-clock seconds
@@ -46,9 +46,10 @@ def datasets(path) -> dict:
     return out
 
 
-def assert_same_file(a, b) -> None:
-    """Same datasets (bitwise, NaN = NaN) and attributes, apart from VARYING_*."""
-    ca, cb = datasets(a), datasets(b)
+def assert_same_file(a, b, varying_root=VARYING_ROOT_ATTRS, min_datasets: int = 11) -> None:
+    """Same datasets (bitwise, NaN = NaN) and attributes, apart from ``varying_root`` (root
+    attributes) and VARYING_ATTRS; at least ``min_datasets`` datasets."""
+    ca, cb = datasets(a, varying_root), datasets(b, varying_root)
     assert ca.keys() == cb.keys()
     for key in ca:
         if key.endswith("attrs"):
@@ -57,4 +58,4 @@ def assert_same_file(a, b) -> None:
                 np.testing.assert_array_equal(ca[key][k], cb[key][k], err_msg=f"{key}:{k}")
         else:
             np.testing.assert_array_equal(ca[key], cb[key], err_msg=key)
-    assert sum(not k.endswith("attrs") for k in ca) > 10      # the file holds the study
+    assert sum(not k.endswith("attrs") for k in ca) >= min_datasets    # the file holds the study

@@ -13,11 +13,10 @@ import time
 from pathlib import Path
 
 import h5py
-import numpy as np
 import pytest
 
 from eqscan import cli
-from _distributed import TINY_STUDY
+from _distributed import TINY_STUDY, assert_same_file
 from _small import small_sets
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,37 +25,11 @@ pytestmark = pytest.mark.slow
 TINY = TINY_STUDY.replace('stages = ["scan", "multistart"]',
                         'stages = ["scan", "continuation", "multistart"]', 1)
 VARYING_ROOT_ATTRS = {"created_utc", "command_line"}
-VARYING_ATTRS = {"timing"}                 # wall-clock seconds of the multistart
-
-
-def _contents(path: Path) -> dict:
-    """Every dataset and attribute of the file (those that name the run or time it left out)."""
-    out = {}
-    with h5py.File(path, "r") as f:
-        out["/attrs"] = {k: v for k, v in f.attrs.items() if k not in VARYING_ROOT_ATTRS}
-
-        def visit(name, obj):
-            if name == "timings" or name.startswith("timings/"):   # wall-clock seconds
-                return
-            attrs = {k: v for k, v in obj.attrs.items()
-                     if k not in ("DIMENSION_LIST", "REFERENCE_LIST", *VARYING_ATTRS)}
-            out[name + "/attrs"] = attrs
-            if isinstance(obj, h5py.Dataset):
-                out[name] = obj[()]
-        f.visititems(visit)
-    return out
 
 
 def _assert_same_file(a: Path, b: Path) -> None:
-    ca, cb = _contents(a), _contents(b)
-    assert ca.keys() == cb.keys()
-    for key in ca:
-        if key.endswith("attrs"):
-            assert ca[key].keys() == cb[key].keys(), key
-            for k in ca[key]:
-                np.testing.assert_array_equal(ca[key][k], cb[key][k], err_msg=f"{key}:{k}")
-        else:
-            np.testing.assert_array_equal(ca[key], cb[key], err_msg=key)
+    """Same datasets and attributes, apart from those that time the run or name it."""
+    assert_same_file(a, b, VARYING_ROOT_ATTRS, min_datasets=0)
 
 
 STAGES = ("scan", "continuation", "multistart")
