@@ -1,22 +1,34 @@
-"""Which local accelerator devices a run uses (TOML table ``[execution]``).
+"""Which local accelerator devices a run uses (TOML table ``[execution]``), and the
+``jax.sharding`` helpers that run one compiled program on each of them.
 
 JAX lists the devices of this process (``jax.devices()``: GPUs, or CPU devices, one unless
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N``). With several, the work is split
-by unit, never inside one compiled call: each device runs the same compiled programs on
-whole pieces of work of the same shapes (scan α-blocks, shares of a multistart chunk),
-so every result is bitwise the one a single device gives. Splitting a block's arrays
-over a ``jax.sharding.Mesh`` was measured and rejected: XLA compiles the partitioned
-program differently and the fields change in the last bits (docs/scaling.md).
+by unit, never inside one unit's arrays: device j computes whole pieces of work (its share
+of a multistart chunk) with the shapes one device uses. :func:`per_device` wraps such a
+function in ``jax.shard_map`` over a one-axis :class:`jax.sharding.Mesh` ("devices"):
+the pieces are concatenated along axis 0 of every argument and result, so each device's
+program sees exactly the one-device shapes and, with no collective in it, runs alone.
+:func:`assemble` and :func:`pieces` build and take apart such arrays without copying.
+Whether XLA compiles the per-device program to the same bits as the one-device program
+is measured per kernel (docs/scaling.md, tests/test_devices.py).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Collection, Sequence
 from typing import Any
 
 from eqscan._settings import ConfigError, check_settings, setting
+
+AXIS = "devices"            # the name of the mesh axis
+# XLA options for a jitted per_device program. With several devices XLA runs its SPMD
+# partitioner and then a clean-up pipeline (dce, tuple-simplifier, cse) that the
+# one-device pipeline lacks; its early CSE changes which intermediates the later fusion
+# pass materialises, and XLA:CPU contracts a * b + c into one FMA inside a fusion only,
+# so the fields changed in the last bits. Without that pipeline the optimised per-device
+# program is the one-device program (docs/scaling.md); DCE and CSE still run after it.
+SAME_PROGRAM = {"xla_disable_hlo_passes": "spmd-cleanup"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,15 +58,55 @@ def local_devices(devices: int | str = "auto") -> list:
     return list(found[:devices])
 
 
-def on_devices(fn: Callable[[Any], Any], parts: Sequence[Any], devices: Sequence) -> list:
-    """``[fn(part) for part in parts]``, part j computed on ``devices[j % len(devices)]``
-    (one thread per device; JAX releases the GIL while a device computes)."""
+def device_mesh(devices: Sequence):
+    """The one-axis mesh (axis :data:`AXIS`) over ``devices``, in their order."""
     import jax
+    import numpy as np
+    return jax.sharding.Mesh(np.array(list(devices), dtype=object), (AXIS,))
 
-    def run(j):
-        with jax.default_device(devices[j % len(devices)]):
-            return fn(parts[j])
-    if len(devices) <= 1 or len(parts) <= 1:
-        return [run(j) for j in range(len(parts))]
-    with ThreadPoolExecutor(max_workers=len(devices), thread_name_prefix="eqscan-device") as pool:
-        return list(pool.map(run, range(len(parts))))
+
+def per_device(fn: Callable, mesh, split: Collection[int]) -> Callable:
+    """``fn`` run on every device of ``mesh`` at once (``jax.shard_map``, to be jitted).
+
+    The arguments at positions ``split`` are the devices' pieces concatenated along axis 0
+    (every leaf; :func:`assemble`), the others are the same on every device (replicated);
+    every result leaf is the devices' results concatenated along axis 0. Device j thus
+    calls ``fn`` on its own piece with the shapes of a one-device call."""
+    import jax
+    P = jax.sharding.PartitionSpec
+
+    def call(*args):
+        specs = tuple(P(AXIS) if i in split else P() for i in range(len(args)))
+        return jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=P(AXIS))(*args)
+    return call
+
+
+def assemble(mesh, parts: Sequence[Any]):
+    """One PyTree of global arrays from ``parts[j]`` (PyTrees of one structure, piece j
+    for device j): each leaf concatenated along axis 0 and sharded along :data:`AXIS`.
+    A piece already on its device is used in place (no copy)."""
+    import jax
+    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(AXIS))
+    devices = list(mesh.devices.flat)
+
+    def leaf(*xs):
+        xs = [jax.device_put(x, d) for x, d in zip(xs, devices)]
+        shape = (sum(x.shape[0] for x in xs),) + xs[0].shape[1:]
+        return jax.make_array_from_single_device_arrays(shape, sharding, xs)
+    return jax.tree.map(leaf, *parts)
+
+
+def pieces(tree, n: int) -> list:
+    """The ``n`` per-device pieces of a PyTree of :func:`assemble`-d arrays (views, not
+    copies; piece j on device j)."""
+    import jax
+    leaves, treedef = jax.tree.flatten(tree)
+    per = [[s.data for s in sorted(x.addressable_shards, key=lambda s: s.index[0].start or 0)]
+           for x in leaves]
+    return [jax.tree.unflatten(treedef, [p[j] for p in per]) for j in range(n)]
+
+
+def replicate(mesh, tree):
+    """``tree`` placed once on every device of ``mesh`` (for the unsplit arguments)."""
+    import jax
+    return jax.device_put(tree, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))

@@ -163,7 +163,7 @@ def run_scan_stage(cases: list[Case], store: ChunkStore, resume: bool, quiet: bo
     for n, case in enumerate(cases):
         tables, aero = _aero_for(case.config, aero_cache)
         job = ScanJob(aero, case.config.aircraft, case.config.controls.vectors(),
-                      case.config.scan)
+                      case.config.scan, local_devices(case.config.execution.devices))
         label = "scan" if len(cases) == 1 else f"scan {n + 1}/{len(cases)}"
         with timings.phase("scan"):
             prog = Progress(job.n_blocks, label, quiet=quiet, unit="blocks")
@@ -366,9 +366,10 @@ def run_study(config: StudyConfig, out_path: str | Path, *, stages: tuple[str, .
 
 
 def default_execution(config: StudyConfig) -> Execution:
-    """Units computed in this process, the scan's blocks spread over the local devices of
-    ``[execution] devices`` (:mod:`eqscan._devices`)."""
-    return Execution(LocalExecutor(local_devices(config.execution.devices)))
+    """Units computed in this process; ``[execution] devices`` is checked here, before any
+    work (each stage's jobs then use those local devices, :mod:`eqscan._devices`)."""
+    local_devices(config.execution.devices)
+    return Execution(LocalExecutor())
 
 
 def study_store(path: Path, config: StudyConfig, sweeps, table_hashes) -> ChunkStore:

@@ -12,7 +12,7 @@ the driver's refuses the unit, so no mixed result can be saved.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar
+from typing import Any
 
 from eqscan._cache import cached
 from eqscan._devices import local_devices
@@ -50,10 +50,14 @@ class ScanUnits:
     tables_dir: str
     table_hash: str
     job: Any = dataclasses.field(default=None, compare=False, repr=False)
-    thread_safe: ClassVar[bool] = True         # blocks share no state: one thread per device
 
     def __reduce__(self):
         return type(self), (self.config, self.tables_dir, self.table_hash)
+
+    @property
+    def width(self) -> int:
+        """Blocks :meth:`group` computes at once (the driver job's devices; a worker: 1)."""
+        return self._job().width
 
     def _job(self) -> ScanJob:
         if self.job is not None:
@@ -66,6 +70,10 @@ class ScanUnits:
     def __call__(self, i: int) -> dict:
         return flatten_block(self._job().compute_block(i))
 
+    def group(self, ids: list[int]) -> list[dict]:
+        """Blocks ``ids`` (at most :attr:`width`) in one call, one per device."""
+        return [flatten_block(b) for b in self._job().compute_blocks(ids)]
+
 
 @dataclasses.dataclass(frozen=True)
 class MultistartUnits:
@@ -77,7 +85,6 @@ class MultistartUnits:
     tables_dir: str
     table_hash: str
     job: Any = dataclasses.field(default=None, compare=False, repr=False)
-    thread_safe: ClassVar[bool] = False        # one job, one pool: chunks one after another
 
     def __reduce__(self):
         return type(self), (self.members, self.tables_dir, self.table_hash)

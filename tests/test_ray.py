@@ -47,8 +47,6 @@ class KillOnce:
     """A unit that SIGKILLs its own worker the first time it computes unit ``i``
     (recording the worker's pid in ``marker``), then computes normally."""
 
-    thread_safe = False
-
     def __init__(self, compute, i, marker):
         self.compute, self.i, self.marker = compute, i, str(marker)
 

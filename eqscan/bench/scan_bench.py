@@ -20,8 +20,8 @@ import numpy as np
 from eqscan.bench.numpy_model import NumpyGridModel, ScipyPointModel
 from eqscan.bench.timing import first_then_repeat, rate, repeat
 from eqscan.model.eom import Controls
-from eqscan.scan.grid import (GridSettings, block_axes, block_fields, block_masked, block_raw,
-                              evaluate_blocks, make_block_fn)
+from eqscan.scan.grid import (GridSettings, block_fields, block_stages, evaluate_blocks,
+                              make_block_fn)
 
 BOX = (-20.0, 90.0, -30.0, 30.0)
 GROUPS = ("A", "mu", "Ix", "Iy", "Iz", "Ixz", "h", "k2", "k5", "x_cg")
@@ -116,10 +116,7 @@ def numpy_agreement(aero, P, model: NumpyGridModel, grid) -> dict:
 
 def _stage_fns(aero):
     """The three compiled stages of ``make_block_fn`` (fresh jit objects: fresh compiles)."""
-    def axes(alpha_rad, beta_rad, u3, P):
-        return block_axes(aero, P, alpha_rad, beta_rad, Controls.from_vector(u3))
-    return (jax.jit(jax.vmap(axes, in_axes=(None, None, 0, None))),
-            jax.jit(jax.vmap(block_raw, in_axes=(None, 0))), jax.jit(jax.vmap(block_masked)))
+    return tuple(jax.jit(stage) for stage in block_stages(aero))
 
 
 _COUNTED_OPS = ("multiply", "add", "subtract", "divide", "sqrt", "select", "compare")

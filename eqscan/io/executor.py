@@ -4,10 +4,10 @@
 ``map(compute, todo, stage, fingerprint)``, which yields ``(i, arrays)`` as units finish
 (in any order); the driver saves each at once, so an interrupted run resumes.
 
-* :class:`LocalExecutor`: this process. With several devices and a ``compute`` marked
-  ``thread_safe`` (the scan's α-blocks), one thread per device takes the next unit under
-  ``jax.default_device`` (:mod:`eqscan._devices`), so every unit runs the same compiled
-  programs as on one device and gives the same bits.
+* :class:`LocalExecutor`: this process. A ``compute`` whose job spans several local
+  devices (the scan's α-blocks, ``compute.width`` > 1) computes ``width`` units in each
+  call, one per device, each by the one-device programs (:mod:`eqscan._devices`), so it
+  gives the same bits; a multistart chunk is split over the devices inside its unit.
 * :class:`RayExecutor`: each unit one Ray task (declared ``num_cpus``/``num_gpus``,
   retried ``max_retries`` times when its worker dies). ``compute`` is pickled once into
   the object store and rebuilds its job on the worker (:mod:`eqscan.units`, cached per
@@ -28,7 +28,6 @@ import os
 import re
 import sys
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from typing import Any
 
 from eqscan._settings import ConfigError
@@ -39,35 +38,16 @@ _SHARE_RE = re.compile(r"^\s*(\d+)\s*/\s*(\d+)\s*$")
 
 
 class LocalExecutor:
-    """Units in this process, on ``devices`` (one thread each) when ``compute`` allows."""
-
-    def __init__(self, devices: Sequence = ()):
-        self.devices = list(devices)
+    """Units in this process, one after another, or ``compute.width`` at a time when
+    ``compute`` can compute a group of units in one call (``compute.group(ids)``)."""
 
     def map(self, compute: Callable, todo: Sequence[int], stage: str = "",
             fingerprint: str = "") -> Iterator[tuple[int, Any]]:
-        if len(self.devices) <= 1 or not getattr(compute, "thread_safe", False):
-            for i in todo:
-                yield i, compute(i)
-            return
-        yield from self._threaded(compute, list(todo))
-
-    def _threaded(self, compute, todo):
-        import jax
-
-        def run(i, device):
-            with jax.default_device(device):
-                return i, compute(i), device
-        with ThreadPoolExecutor(len(self.devices), thread_name_prefix="eqscan-unit") as pool:
-            free, running = list(self.devices), set()
-            while todo or running:
-                while todo and free:
-                    running.add(pool.submit(run, todo.pop(0), free.pop(0)))
-                finished, running = wait(running, return_when=FIRST_COMPLETED)
-                for fut in sorted(finished, key=lambda f: f.result()[0]):
-                    i, arrays, device = fut.result()
-                    free.append(device)
-                    yield i, arrays
+        width = getattr(compute, "width", 1)
+        todo = list(todo)
+        for k in range(0, len(todo), width):
+            ids = todo[k:k + width]
+            yield from zip(ids, compute.group(ids) if width > 1 else [compute(ids[0])])
 
 
 def _ray_unit(compute, i: int, stage: str, fingerprint: str):

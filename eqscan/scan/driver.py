@@ -13,11 +13,12 @@ from typing import Callable
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._devices import device_mesh
 from eqscan._settings import check_settings, setting
 from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft
-from eqscan.scan.grid import (GridSettings, dispatch_block, fetch_block, iter_blocks,
-                              make_block_fn)
+from eqscan.scan.grid import (GridSettings, dispatch_block, dispatch_blocks, fetch_block,
+                              fetch_blocks, iter_blocks, make_block_fn)
 from eqscan.scan.refine import RefineSettings, make_refiner, refine_candidates
 
 
@@ -45,9 +46,14 @@ class ScanResult:
 
 
 class ScanJob:
-    """The blocks of one scan, computable one by one (for checkpointing) then finished."""
+    """The blocks of one scan, computable one by one (for checkpointing) then finished.
 
-    def __init__(self, aero: AeroModel, aircraft: Aircraft, controls, settings: ScanSettings):
+    With several ``devices`` (:func:`eqscan._devices.local_devices`) :meth:`compute_blocks`
+    computes up to ``width = len(devices)`` blocks in one call, one per device, each by the
+    one-device programs (:func:`eqscan.scan.grid.make_block_fn` with a mesh): the same bits."""
+
+    def __init__(self, aero: AeroModel, aircraft: Aircraft, controls, settings: ScanSettings,
+                 devices=()):
         self.aero, self.aircraft, self.settings = aero, aircraft, settings
         self.controls = np.atleast_2d(np.asarray(controls, dtype=float))
         if self.controls.shape[1] != 3:
@@ -55,27 +61,48 @@ class ScanJob:
                              f"got shape {self.controls.shape}")
         self.alpha_deg, self.beta_deg = settings.grid.axes_deg()
         self.blocks = list(iter_blocks(self.alpha_deg.size, settings.grid.chunk_rows))
-        self._block_fn = make_block_fn(aero)
+        self._mesh = device_mesh(devices) if len(devices) > 1 else None
+        self.width = len(devices) if self._mesh is not None else 1
+        self._block_fn = make_block_fn(aero, self._mesh)
         self._P0 = aircraft.nondim(0.0)
-        self._ahead: dict[int, tuple] = {}      # block i + 1, dispatched while i is fetched
+        self._ahead: dict[tuple, tuple] = {}    # the next group, dispatched while one is fetched
 
     @property
     def n_blocks(self) -> int:
         return len(self.blocks)
 
-    def _dispatch(self, i: int):
-        return dispatch_block(self._block_fn, self._P0, self.alpha_deg, jnp.deg2rad(self.beta_deg),
-                              jnp.asarray(self.controls), *self.blocks[i],
-                              self.settings.grid.chunk_rows)
+    def _dispatch(self, ids: tuple[int, ...]):
+        args = (self._P0, self.alpha_deg, jnp.deg2rad(self.beta_deg), jnp.asarray(self.controls))
+        if self._mesh is None:
+            return dispatch_block(self._block_fn, *args, *self.blocks[ids[0]],
+                                  self.settings.grid.chunk_rows)
+        padded = list(ids) + [ids[-1]] * (self.width - len(ids))   # every device computes
+        return dispatch_blocks(self._block_fn, self._mesh, *args,
+                               [self.blocks[i] for i in padded], self.settings.grid.chunk_rows)
+
+    def _fetch(self, pending) -> list[dict[str, np.ndarray]]:
+        return [fetch_block(pending)] if self._mesh is None else fetch_blocks(pending)
 
     def compute_block(self, i: int) -> dict[str, np.ndarray]:
-        """Fields of block i (rows start…stop, one overlap row) and its candidate starts.
-        Block i + 1 is dispatched before block i is fetched (it runs meanwhile), and used
-        if it is the next one asked for."""
+        """Fields of block i (rows start…stop, one overlap row) and its candidate starts."""
+        return self.compute_blocks([i])[0]
+
+    def compute_blocks(self, ids) -> list[dict[str, np.ndarray]]:
+        """:meth:`compute_block` of each of the blocks ``ids`` (at most ``width``), in one
+        call. The next group (as many blocks, following ``ids[-1]``) is dispatched before
+        this one is fetched (it runs meanwhile), and used if it is the next one asked for."""
+        ids = tuple(ids)
+        if not 1 <= len(ids) <= self.width:
+            raise ValueError(f"compute_blocks: {len(ids)} blocks, expected 1 to {self.width}")
+        pending = self._ahead.pop(ids, None) or self._dispatch(ids)
+        nxt = tuple(range(ids[-1] + 1, min(ids[-1] + 1 + len(ids), self.n_blocks)))
+        self._ahead = {nxt: self._dispatch(nxt)} if nxt else {}
+        return [self._block_result(i, out) for i, out in zip(ids, self._fetch(pending))]
+
+    def _block_result(self, i: int, out: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Block i's candidates (crossing cells, their midpoints and corner starts) and
+        fields from its fetched outputs."""
         start, stop = self.blocks[i]
-        pending = self._ahead.pop(i, None) or self._dispatch(i)
-        self._ahead = {i + 1: self._dispatch(i + 1)} if i + 1 < self.n_blocks else {}
-        out = fetch_block(pending)
         k, root, ii, jj = np.nonzero(out["cells"])
         a, b = np.deg2rad(self.alpha_deg), np.deg2rad(self.beta_deg)
         rows = start + ii

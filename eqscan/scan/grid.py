@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from eqscan._cache import cached, fit_key
+from eqscan._devices import SAME_PROGRAM, assemble, per_device, pieces
 from eqscan._traced import persistent_jit
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.model.aero import AeroModel, range_flags
@@ -142,7 +143,7 @@ def block_fields(aero: AeroModel, P: NondimParams, alpha_rad, beta_rad, u: Contr
     return block_masked(block_raw(P, block_axes(aero, P, alpha_rad, beta_rad, u)))
 
 
-def make_block_fn(aero: AeroModel):
+def make_block_fn(aero: AeroModel, mesh=None):
     """Block evaluator ``fn(alpha_rad, beta_rad, U, P)`` vmapped over control vectors
     U (K, 3): fields gain axis 0 = K. One set of compiled functions per table fit.
 
@@ -151,25 +152,51 @@ def make_block_fn(aero: AeroModel):
     (trigonometry, flap schedule, table brackets) is fused into the loops over the grid
     and redone at every point, and the flags are recomputed inside each masked output:
     split, each is done once (≈ 4× faster on CPU; see docs/performance.md).
+
+    With a ``mesh`` (:func:`eqscan._devices.device_mesh`) the evaluator computes one block
+    per device in one call (:func:`dispatch_blocks`): ``alpha_rad`` holds the devices'
+    row sets one after another and every field the devices' K rows one after another;
+    each device runs the one-device stages on its block (:func:`eqscan._devices.per_device`).
     """
     key = fit_key(aero)
+    if mesh is not None:
+        return cached("scan.block_fn_on", None if key is None else (*key, mesh),
+                      lambda: _build_block_fn_on(aero, mesh))
     return cached("scan.block_fn", key, lambda: _build_block_fn(aero, key))
 
 
-def _build_block_fn(aero: AeroModel, key: tuple | None = None):
-    """The three stages; the first two kept traced across processes under the fit's
-    ``key`` (:func:`eqscan._traced.persistent_jit`), the third jitted in place."""
+def block_stages(aero: AeroModel) -> tuple:
+    """The three stages of :func:`make_block_fn`, vmapped over the control vectors, not
+    jitted: ``axes(alpha_rad, beta_rad, U, P)``, ``raw(P, axes)``, ``masked(raw)``."""
     def axes(alpha_rad, beta_rad, u3, P):
         return block_axes(aero, P, alpha_rad, beta_rad, Controls.from_vector(u3))
-    axes_fn = persistent_jit(jax.vmap(axes, in_axes=(None, None, 0, None)), "scan_axes", key)
-    raw_fn = persistent_jit(jax.vmap(block_raw, in_axes=(None, 0)), "scan_raw", key)
-    masked_fn = jax.jit(jax.vmap(block_masked), donate_argnums=0)   # in place
+    return (jax.vmap(axes, in_axes=(None, None, 0, None)), jax.vmap(block_raw, in_axes=(None, 0)),
+            jax.vmap(block_masked))
 
+
+def _chain(axes_fn, raw_fn, masked_fn):
     def fn(alpha_rad, beta_rad, U, P):
         return masked_fn(raw_fn(P, axes_fn(alpha_rad, beta_rad, U, P)))
     # for cost analysis (benchmarks): the plain jitted stages
     fn.stages = tuple(getattr(f, "jitted", f) for f in (axes_fn, raw_fn, masked_fn))
     return fn
+
+
+def _build_block_fn(aero: AeroModel, key: tuple | None = None):
+    """The three stages; the first two kept traced across processes under the fit's
+    ``key`` (:func:`eqscan._traced.persistent_jit`), the third jitted in place."""
+    axes, raw, masked = block_stages(aero)
+    return _chain(persistent_jit(axes, "scan_axes", key), persistent_jit(raw, "scan_raw", key),
+                  jax.jit(masked, donate_argnums=0))     # in place
+
+
+def _build_block_fn_on(aero: AeroModel, mesh):
+    """The three stages, each one ``shard_map`` over ``mesh``: α rows and the fields split
+    by device, β, U and P the same on every device."""
+    on = lambda fn, split, **kw: jax.jit(per_device(fn, mesh, split),  # noqa: E731
+                                         compiler_options=SAME_PROGRAM, **kw)
+    axes, raw, masked = block_stages(aero)
+    return _chain(on(axes, {0}), on(raw, {1}), on(masked, {0}, donate_argnums=0))
 
 
 def iter_blocks(n_alpha: int, chunk_rows: int) -> Iterator[tuple[int, int]]:
@@ -178,15 +205,30 @@ def iter_blocks(n_alpha: int, chunk_rows: int) -> Iterator[tuple[int, int]]:
         yield start, min(start + chunk_rows, n_alpha - 1)
 
 
+def _block_rows_rad(alpha_deg: np.ndarray, start: int, stop: int, chunk_rows: int):
+    """α (rad) of rows start…stop (inclusive), padded to chunk_rows + 1 with the last row."""
+    rows = alpha_deg[start:stop + 1]
+    padded = np.concatenate([rows, np.full(chunk_rows + 1 - rows.size, rows[-1])])
+    return jnp.deg2rad(jnp.asarray(padded))
+
+
 def dispatch_block(block_fn, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U, start: int,
                    stop: int, chunk_rows: int):
     """Start rows start…stop (inclusive, one overlap row, padded to chunk_rows + 1) on the
     device and return at once (JAX dispatches asynchronously): ``(outputs, stop − start)``
     for :func:`fetch_block`. Dispatching the next block before fetching this one lets the
     two run at the same time (XLA:CPU runs a loop fusion on one core)."""
-    rows = alpha_deg[start:stop + 1]
-    padded = np.concatenate([rows, np.full(chunk_rows + 1 - rows.size, rows[-1])])
-    return block_fn(jnp.deg2rad(jnp.asarray(padded)), beta_rad, U, P), stop - start
+    return block_fn(_block_rows_rad(alpha_deg, start, stop, chunk_rows), beta_rad, U, P), \
+        stop - start
+
+
+def dispatch_blocks(block_fn, mesh, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U,
+                    ranges: list[tuple[int, int]], chunk_rows: int):
+    """:func:`dispatch_block` of the row ranges ``ranges[j]`` on device j of ``mesh``, in
+    one call of ``make_block_fn(aero, mesh)``: ``(outputs, [stop − start, …])`` for
+    :func:`fetch_blocks`."""
+    alpha = assemble(mesh, [_block_rows_rad(alpha_deg, a, b, chunk_rows) for a, b in ranges])
+    return block_fn(alpha, beta_rad, U, P), [b - a for a, b in ranges]
 
 
 def fetch_block(pending) -> dict[str, np.ndarray]:
@@ -195,6 +237,12 @@ def fetch_block(pending) -> dict[str, np.ndarray]:
     res = {k: np.asarray(v)[..., :n + 1, :] for k, v in out.items() if k != "cells"}
     res["cells"] = np.asarray(out["cells"])[..., :n, :]
     return res
+
+
+def fetch_blocks(pending) -> list[dict[str, np.ndarray]]:
+    """:func:`fetch_block` of each device's block of a :func:`dispatch_blocks` result."""
+    out, ns = pending
+    return [fetch_block((mine, n)) for mine, n in zip(pieces(out, len(ns)), ns)]
 
 
 def evaluate_blocks(block_fn, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U,

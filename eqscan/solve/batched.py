@@ -26,7 +26,7 @@ trials count. Methods:
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from typing import NamedTuple
 
 import jax
@@ -347,6 +347,34 @@ def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
 
     Memory: the pool holds ``pool_size`` lanes of O(n^2) each; results take O(N n).
     """
+    return _drive(pool_rounds(f, x0, args, settings=settings, in_range=in_range,
+                              x_scale=x_scale, progress=progress, case_args=case_args,
+                              case=case))
+
+
+def _drive(rounds: Generator[tuple, _Pool, BatchResult]) -> BatchResult:
+    """Run a :func:`pool_rounds` loop on the default device."""
+    call = next(rounds)
+    while True:
+        try:
+            call = rounds.send(_advance(*call))
+        except StopIteration as finished:
+            return finished.value
+
+
+POOL_ARGS = 7   # the first 7 arguments of _advance_impl are one pool's; the rest are shared
+
+
+def pool_rounds(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSettings(),
+                in_range: Callable | None = None, x_scale=None,
+                progress: Callable[[int, int], None] | None = None,
+                case_args: tuple = (), case=None) -> Generator[tuple, _Pool, BatchResult]:
+    """:func:`solve_batch`'s host loop as a generator: it yields the arguments of each call
+    of the pool step :func:`_advance_impl` (the first :data:`POOL_ARGS` belong to this
+    pool, the others are the same for every pool of one problem), is sent the
+    :class:`_Pool` that call returned, and returns the :class:`BatchResult`. One loop is
+    driven by :func:`solve_batch`; :mod:`eqscan.solve.sharded` drives one per device.
+    """
     feed = _Feed(x0)
     n, s = feed.n, settings
     scale = np.ones(n) if x_scale is None else np.broadcast_to(
@@ -368,10 +396,9 @@ def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
         queue_z[:idx.size], queue_idx[:idx.size] = starts / scale, idx
         queue_case = np.zeros(_QUEUE * c, np.int32)
         queue_case[:idx.size] = case_of(idx)
-        p = _advance(lanes, owner, jnp.asarray(queue_z), jnp.asarray(queue_idx),
-                     jnp.asarray(queue_case), jnp.int32(idx.size),
-                     jnp.bool_(feed.has_more(idx.size)), jnp.int32(s.iters_per_call),
-                     jnp.asarray(scale), args, case_args, tl, st)
+        p = yield (lanes, owner, queue_z, queue_idx, queue_case, np.int32(idx.size),
+                   np.bool_(feed.has_more(idx.size)), np.int32(s.iters_per_call), scale,
+                   args, case_args, tl, st)
         lanes, owner = p.lanes, p.owner
         taken, n_out, *rec = jax.device_get((p.taken, p.n_out, p.out_idx, p.out_z,
                                              p.out_status, p.out_it, p.out_res))
