@@ -4,7 +4,7 @@
 JAX lists the devices of this process (``jax.devices()``: GPUs, or CPU devices, one unless
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N``). With several, the work is split
 by unit, never inside one unit's arrays: device j computes whole pieces of work (its share
-of a multistart chunk) with the shapes one device uses. :func:`per_device` wraps such a
+of a multistart chunk) with the shapes one device uses. :func:`on_mesh` wraps such a
 function in ``jax.shard_map`` over a one-axis :class:`jax.sharding.Mesh` ("devices"):
 the pieces are concatenated along axis 0 of every argument and result, so each device's
 program sees exactly the one-device shapes and, with no collective in it, runs alone.
@@ -22,7 +22,7 @@ from typing import Any
 from eqscan._settings import ConfigError, check_settings, setting
 
 AXIS = "devices"            # the name of the mesh axis
-# XLA options for a jitted per_device program. With several devices XLA runs its SPMD
+# XLA options of every per_device program. With several devices XLA runs its SPMD
 # partitioner and then a clean-up pipeline (dce, tuple-simplifier, cse) that the
 # one-device pipeline lacks; its early CSE changes which intermediates the later fusion
 # pass materialises, and XLA:CPU contracts a * b + c into one FMA inside a fusion only,
@@ -65,8 +65,9 @@ def device_mesh(devices: Sequence):
     return jax.sharding.Mesh(np.array(list(devices), dtype=object), (AXIS,))
 
 
-def per_device(fn: Callable, mesh, split: Collection[int]) -> Callable:
-    """``fn`` run on every device of ``mesh`` at once (``jax.shard_map``, to be jitted).
+def on_mesh(fn: Callable, mesh, split: Collection[int]) -> Callable:
+    """``fn`` run on every device of ``mesh`` at once (``jax.shard_map``; jit it with
+    ``compiler_options=SAME_PROGRAM``, as :func:`per_device` does).
 
     The arguments at positions ``split`` are the devices' pieces concatenated along axis 0
     (every leaf; :func:`assemble`), the others are the same on every device (replicated);
@@ -79,6 +80,12 @@ def per_device(fn: Callable, mesh, split: Collection[int]) -> Callable:
         specs = tuple(P(AXIS) if i in split else P() for i in range(len(args)))
         return jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=P(AXIS))(*args)
     return call
+
+
+def per_device(fn: Callable, mesh, split: Collection[int], **jit_options) -> Callable:
+    """:func:`on_mesh` of ``fn``, jitted with ``jit_options`` and :data:`SAME_PROGRAM`."""
+    import jax
+    return jax.jit(on_mesh(fn, mesh, split), compiler_options=SAME_PROGRAM, **jit_options)
 
 
 def assemble(mesh, parts: Sequence[Any]):

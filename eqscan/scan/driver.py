@@ -50,7 +50,8 @@ class ScanJob:
 
     With several ``devices`` (:func:`eqscan._devices.local_devices`) :meth:`compute_blocks`
     computes up to ``width = len(devices)`` blocks in one call, one per device, each by the
-    one-device programs (:func:`eqscan.scan.grid.make_block_fn` with a mesh): the same bits."""
+    one-device programs (:func:`eqscan.scan.grid.make_block_fn` with a mesh): the same bits.
+    ``mesh`` is that mesh (None on one device)."""
 
     def __init__(self, aero: AeroModel, aircraft: Aircraft, controls, settings: ScanSettings,
                  devices=()):
@@ -61,9 +62,9 @@ class ScanJob:
                              f"got shape {self.controls.shape}")
         self.alpha_deg, self.beta_deg = settings.grid.axes_deg()
         self.blocks = list(iter_blocks(self.alpha_deg.size, settings.grid.chunk_rows))
-        self._mesh = device_mesh(devices) if len(devices) > 1 else None
-        self.width = len(devices) if self._mesh is not None else 1
-        self._block_fn = make_block_fn(aero, self._mesh)
+        self.mesh = device_mesh(devices) if len(devices) > 1 else None
+        self.width = len(devices) if self.mesh is not None else 1
+        self._block_fn = make_block_fn(aero, self.mesh)
         self._P0 = aircraft.nondim(0.0)
         self._ahead: dict[tuple, tuple] = {}    # the next group, dispatched while one is fetched
 
@@ -73,15 +74,15 @@ class ScanJob:
 
     def _dispatch(self, ids: tuple[int, ...]):
         args = (self._P0, self.alpha_deg, jnp.deg2rad(self.beta_deg), jnp.asarray(self.controls))
-        if self._mesh is None:
+        if self.mesh is None:
             return dispatch_block(self._block_fn, *args, *self.blocks[ids[0]],
                                   self.settings.grid.chunk_rows)
         padded = list(ids) + [ids[-1]] * (self.width - len(ids))   # every device computes
-        return dispatch_blocks(self._block_fn, self._mesh, *args,
+        return dispatch_blocks(self._block_fn, self.mesh, *args,
                                [self.blocks[i] for i in padded], self.settings.grid.chunk_rows)
 
     def _fetch(self, pending) -> list[dict[str, np.ndarray]]:
-        return [fetch_block(pending)] if self._mesh is None else fetch_blocks(pending)
+        return [fetch_block(pending)] if self.mesh is None else fetch_blocks(pending)
 
     def compute_block(self, i: int) -> dict[str, np.ndarray]:
         """Fields of block i (rows start…stop, one overlap row) and its candidate starts."""

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from eqscan._cache import cached, fit_key
-from eqscan._devices import SAME_PROGRAM, assemble, per_device, pieces
+from eqscan._devices import assemble, per_device, pieces
 from eqscan._traced import persistent_jit
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.model.aero import AeroModel, range_flags
@@ -193,10 +193,9 @@ def _build_block_fn(aero: AeroModel, key: tuple | None = None):
 def _build_block_fn_on(aero: AeroModel, mesh):
     """The three stages, each one ``shard_map`` over ``mesh``: α rows and the fields split
     by device, β, U and P the same on every device."""
-    on = lambda fn, split, **kw: jax.jit(per_device(fn, mesh, split),  # noqa: E731
-                                         compiler_options=SAME_PROGRAM, **kw)
     axes, raw, masked = block_stages(aero)
-    return _chain(on(axes, {0}), on(raw, {1}), on(masked, {0}, donate_argnums=0))
+    return _chain(per_device(axes, mesh, {0}), per_device(raw, mesh, {1}),
+                  per_device(masked, mesh, {0}, donate_argnums=0))
 
 
 def iter_blocks(n_alpha: int, chunk_rows: int) -> Iterator[tuple[int, int]]:

@@ -4,7 +4,7 @@ The starts are cut into ``len(devices)`` contiguous shares (:func:`share_bounds`
 is solved by its own pool on device j. The pools' host loops
 (:func:`eqscan.solve.batched.pool_rounds`) advance in lockstep: each round their pool
 states and queues are concatenated along axis 0 and one jitted ``jax.shard_map`` of the
-pool step (:func:`eqscan._devices.per_device`) advances all of them, each device on its
+pool step (:func:`eqscan._devices.on_mesh`) advances all of them, each device on its
 own pool with the shapes of a one-device pool; a pool that has finished idles (an empty
 queue: no iteration). The per-start results are put back in start order. Each lane's
 arithmetic depends on its own start only and the pool's results are bitwise independent
@@ -20,8 +20,7 @@ from collections.abc import Callable, Sequence
 import jax
 import numpy as np
 
-from eqscan._devices import (SAME_PROGRAM, assemble, device_mesh, per_device, pieces,
-                             replicate)
+from eqscan._devices import SAME_PROGRAM, assemble, device_mesh, on_mesh, pieces, replicate
 from eqscan.solve.batched import (POOL_ARGS, BatchResult, BatchSettings, _advance_impl,
                                   pool_rounds, solve_batch)
 
@@ -56,14 +55,15 @@ def solve_batch_on_devices(f: Callable, x0, args=(), *, devices: Sequence,
                    compiler_options=SAME_PROGRAM)
 def _advance_on(lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n_iter, scale,
                 args, case_args, tl, *, st, mesh):
-    """The pool step on every device of ``mesh``: pool j's arrays are piece j of each
-    argument (``n_queue``, ``more``: one element each); ``taken``, ``n_out`` come back as
-    one element per device."""
+    """The pool step :func:`~eqscan.solve.batched._advance_impl` on every device of
+    ``mesh``: pool j's arrays are piece j of each of the first
+    :data:`~eqscan.solve.batched.POOL_ARGS` arguments (``n_queue``, ``more``: one element
+    each); ``taken``, ``n_out`` come back one element per device."""
     def step(lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, *shared):
         p = _advance_impl(lanes, owner, queue_z, queue_idx, queue_case, n_queue[0], more[0],
                           *shared, st)
         return p._replace(taken=p.taken[None], n_out=p.n_out[None])
-    return per_device(step, mesh, range(POOL_ARGS))(
+    return on_mesh(step, mesh, range(POOL_ARGS))(
         lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n_iter, scale, args,
         case_args, tl)
 
