@@ -3,14 +3,15 @@
 
 JAX lists the devices of this process (``jax.devices()``: GPUs, or CPU devices, one unless
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N``). With several, the work is split
-by unit, never inside one unit's arrays: device j computes whole pieces of work (its share
-of a multistart chunk) with the shapes one device uses. :func:`on_mesh` wraps such a
+by unit, never inside one unit's arrays: device j computes whole pieces of work (a scan
+α-block, its share of a multistart chunk) with the shapes one device uses. :func:`on_mesh` wraps such a
 function in ``jax.shard_map`` over a one-axis :class:`jax.sharding.Mesh` ("devices"):
 the pieces are concatenated along axis 0 of every argument and result, so each device's
 program sees exactly the one-device shapes and, with no collective in it, runs alone.
 :func:`assemble` and :func:`pieces` build and take apart such arrays without copying.
-Whether XLA compiles the per-device program to the same bits as the one-device program
-is measured per kernel (docs/scaling.md, tests/test_devices.py).
+Compiled with :data:`SAME_PROGRAM`, each device's program is the one-device program (its
+optimised HLO compared, docs/scaling.md), so the results are bitwise those of one device
+(tests/test_devices.py). There is no other multi-device path.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from typing import Any
 from eqscan._settings import ConfigError, check_settings, setting
 
 AXIS = "devices"            # the name of the mesh axis
-# XLA options of every per_device program. With several devices XLA runs its SPMD
+# XLA options of every on_mesh program. With several devices XLA runs its SPMD
 # partitioner and then a clean-up pipeline (dce, tuple-simplifier, cse) that the
 # one-device pipeline lacks; its early CSE changes which intermediates the later fusion
 # pass materialises, and XLA:CPU contracts a * b + c into one FMA inside a fusion only,

@@ -101,7 +101,9 @@ axes_fn, raw_fn, masked_fn = double._block_fn.stages
 alpha = assemble(double.mesh, [jnp.deg2rad(jnp.asarray(double.alpha_deg[:9]))] * 2)
 scan_args = (alpha, jnp.deg2rad(double.beta_deg), jnp.asarray(double.controls), double._P0)
 axes = axes_fn(*scan_args)
+raw = raw_fn(double._P0, axes)
 assert one_shard_map(axes_fn.lower(*scan_args)) and one_shard_map(raw_fn.lower(double._P0, axes))
+assert one_shard_map(masked_fn.lower(raw))
 print("ok", len(idle), "pool calls,", double.n_blocks, "blocks")
 '''
 
