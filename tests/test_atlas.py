@@ -37,7 +37,9 @@ def _blend(a, b, s):
     return (a[0] + s * (b[0] - a[0]),)
 
 
-def _family(axes, starts=None):
+def _family(axes, starts=None, batched=True):
+    """The manufactured family; ``batched``: with its cases as one table of data, so the
+    tracking Newton solves of a chunk share one solve (else one solve per target case)."""
     grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(axes), -1).T
     starts = (np.array(np.meshgrid(np.linspace(-2, 2, 5), np.linspace(-3, 3, 7)))
               .reshape(2, -1).T if starts is None else starts)
@@ -55,11 +57,15 @@ def _family(axes, starts=None):
         stable = (x[:, 0] > 0) & (3 * x[:, 1] ** 2 - 3 > 0) if len(x) else np.zeros(0, bool)
         return {"stable": stable, "spin": np.zeros(len(x), bool)}
 
+    def case_system(j):
+        return System(_residual, (), np.ones(2), lambda s: s,
+                      case_args=(jnp.asarray(grid),), case=j)
+
     return AtlasFamily(system_at, _blend, lambda cases: PerCaseMultistart(cases, multistart_one),
-                       describe, SOLVE, 1e-6)
+                       describe, SOLVE, 1e-6, case_system if batched else None)
 
 
-SETTINGS = AtlasSettings(multistart_stride=2)
+SETTINGS = AtlasSettings(multistart_stride=2, track_group=4)   # several chunks per round
 
 
 @pytest.fixture(scope="module")
@@ -149,6 +155,21 @@ def test_resume_equals_uninterrupted(manufactured):
     for group in ("tracks", "folds", "counts"):
         for key, value in manufactured[group].items():
             np.testing.assert_array_equal(resumed[group][key], value)
+
+
+def test_chunking_and_batching_do_not_change_the_atlas(manufactured):
+    """One target case per chunk, solved one solve per case, gives the atlas of four
+    targets per chunk in one batched solve: the same equilibria in the same order, the
+    same tracks and folds."""
+    one = run_in_memory(_family((P1, P2), batched=False), (P1, P2),
+                        dataclasses.replace(SETTINGS, track_group=1))
+    np.testing.assert_array_equal(one["present"], manufactured["present"])
+    np.testing.assert_allclose(one["x"], manufactured["x"], rtol=0, atol=1e-12)
+    for key in ("found_by", "source_case", "sheet"):
+        np.testing.assert_array_equal(one[key], manufactured[key])
+    for key, value in manufactured["tracks"].items():
+        np.testing.assert_array_equal(one["tracks"][key], value)
+    np.testing.assert_allclose(one["folds"]["value"], manufactured["folds"]["value"], atol=1e-9)
 
 
 def test_multistart_cases_include_both_ends():

@@ -11,8 +11,9 @@ neighbours when their indices differ by one along one dimension. A *pass*:
    cases where a continuation failed);
 2. *rounds* until nothing is pending: for every case j and every equilibrium x of a
    neighbour i not yet tracked to j (none where x was itself reached by tracking an
-   equilibrium of j to i: that pair is known), Newton at j's parameters from x (the batched solver,
-   one call per j). It is accepted when it converges within ``jump_tol`` (Chebyshev in
+   equilibrium of j to i: that pair is known), Newton at j's parameters from x (the batched solver:
+   one call for the ``track_group`` targets of a chunk when the family gives its cases as
+   one table of data, else one call per j). It is accepted when it converges within ``jump_tol`` (Chebyshev in
    X / x_scale) of x and no other equilibrium of i lands on the same one of j. Otherwise x
    is continued by pseudo-arclength (:func:`eqscan.continuation.arclength.continue_branch`)
    along the segment of the traced data from i (s = 0) to j (s = 1); on the grid's
@@ -34,7 +35,7 @@ import enum
 import functools
 from collections.abc import Callable, Generator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -90,7 +91,10 @@ class AtlasFamily:
     to the file per case); see :class:`PerCaseMultistart`);
     ``describe(j, x)`` per-equilibrium columns of states x (K, n) at case j, at least
     ``stable`` and ``spin`` (bool); ``same_tol`` the distance (X / x_scale) within which
-    two states are one equilibrium.
+    two states are one equilibrium. ``case_system(j)`` (optional): case j's system in the
+    family form of :func:`~eqscan.multistart.run.aircraft_systems` (one residual and one
+    table of case data shared by every case, ``case = j``), so the tracking Newton solves
+    of many target cases run in one ``solve_batch`` call; None: one call per case.
     """
 
     system_at: Callable[[int], System]
@@ -99,6 +103,7 @@ class AtlasFamily:
     describe: Callable[[int, np.ndarray], dict]
     solve: BatchSettings
     same_tol: float
+    case_system: Callable[[int], System] | None = None
 
 
 class PerCaseMultistart:
@@ -200,6 +205,13 @@ def _segment_residual(residual: Callable, blend: Callable) -> Callable:
     return f
 
 
+class _Final(NamedTuple):
+    """The part of a :class:`~eqscan.solve.batched.BatchResult` the tracking reads."""
+
+    x: np.ndarray
+    status: np.ndarray
+
+
 class _Tracker:
     """Tracks equilibria of neighbours into one case (the chunk computation)."""
 
@@ -208,14 +220,37 @@ class _Tracker:
         self.segment = _segment_residual(family.system_at(0).residual, family.blend)
         self.arc = _arclength_settings(settings, family.solve.tol)
 
-    def newton(self, j: int, x0: np.ndarray):
-        sysj = self.family.system_at(j)
-        r = solve_batch(sysj.residual, x0, sysj.args, settings=self.family.solve,
-                        in_range=sysj.in_range, x_scale=sysj.x_scale)
-        y = sysj.canonical(r.x)
-        ok = (r.status == Status.CONVERGED) & (
-            _wrapped_distance(sysj, y, x0) <= self.settings.jump_tol)
-        return y, ok
+    def newton(self, requests: list[tuple[int, np.ndarray]]) -> list[tuple]:
+        """Newton at case j from each state of x0, for every ``(j, x0)``: ``[(y, ok)]``,
+        ``y`` the canonical converged states, ``ok`` converged within ``jump_tol`` of x0.
+        With the family's ``case_system`` all requests share one solve (each start reads
+        its case's data), else one solve per request."""
+        requests = [(j, x0) for j, x0 in requests if len(x0)]
+        if not requests:
+            return []
+        if self.family.case_system is None:
+            finals = []
+            for j, x0 in requests:
+                sysj = self.family.system_at(j)
+                finals.append(solve_batch(sysj.residual, x0, sysj.args,
+                                          settings=self.family.solve, in_range=sysj.in_range,
+                                          x_scale=sysj.x_scale))
+        else:
+            systems = [self.family.case_system(j) for j, _ in requests]
+            case = np.concatenate([np.full(len(x0), s.case) for s, (_, x0) in
+                                   zip(systems, requests)])
+            r = systems[0].solve(np.concatenate([x0 for _, x0 in requests]), self.family.solve,
+                                 case=case)
+            cuts = np.cumsum([len(x0) for _, x0 in requests])[:-1]
+            finals = [_Final(x, st) for x, st in zip(np.split(r.x, cuts),
+                                                     np.split(r.status, cuts))]
+        out = []
+        for (j, x0), r in zip(requests, finals):
+            sysj = self.family.system_at(j)
+            y = sysj.canonical(r.x)
+            out.append((y, (r.status == Status.CONVERGED)
+                        & (_wrapped_distance(sysj, y, x0) <= self.settings.jump_tol)))
+        return out
 
     def arclength(self, i: int, j: int, x0: np.ndarray):
         """The branch from x0 at case i along the segment to j."""
@@ -228,22 +263,41 @@ class _Tracker:
                                stop_fn=stop, x_scale=si.x_scale)
 
 
-def _track_chunk(tracker: _Tracker, state: _State, j: int,
-                 todo: list[tuple[int, int, int]]) -> dict:
-    """Every pending equilibrium of j's neighbours tracked to j (module docstring).
-
-    Returns the chunk: per tracked equilibrium (``src_case``, ``src_eq``, ``outcome``,
-    ``hit``: index into the new states ``new_x`` of cases ``new_case``), the new states with
-    how they were found, and the located folds.
-    """
+def _sources(state: _State, j: int, todo: list[tuple[int, int, int]]):
+    """The equilibria ``src`` [(i, e)] of j's neighbours pending for j, their states x0,
+    and ``known`` {m: k}: src m was itself reached by tracking j's equilibrium k to i."""
     src = [(i, e) for i, lo, hi in todo for e in range(lo, hi)]
     known = {m: state.reached[(j, i)][e] for m, (i, e) in enumerate(src)
-             if e in state.reached.get((j, i), {})}     # e was reached from j's equilibrium
-    x0 = np.stack([state.x[i][e] for i, e in src])
-    todo_newton = [m for m in range(len(src)) if m not in known]
-    y, ok = np.array(x0), np.zeros(len(src), bool)
-    if todo_newton:
-        y[todo_newton], ok[todo_newton] = tracker.newton(j, x0[todo_newton])
+             if e in state.reached.get((j, i), {})}
+    return src, known, np.stack([state.x[i][e] for i, e in src])
+
+
+def _track_group(tracker: _Tracker, state: _State, targets: tuple[int, ...],
+                 todos: tuple) -> dict:
+    """Every pending equilibrium of each target's neighbours tracked to that target
+    (module docstring); the Newton solves of all targets in one batch.
+
+    Returns the chunk: per tracked equilibrium (``dst_case``, ``src_case``, ``src_eq``,
+    ``outcome``, ``hit``: index into the new states ``new_x`` of cases ``new_case``), the
+    new states with how they were found, and the located folds (``fold_dst``: the target).
+    """
+    plans = [_sources(state, j, todo) for j, todo in zip(targets, todos)]
+    newton = [[m for m in range(len(src)) if m not in known] for src, known, _ in plans]
+    solved = iter(tracker.newton([(j, x0[ms]) for j, (_, _, x0), ms in
+                                  zip(targets, plans, newton) if ms]))
+    rows = _Rows(tracker.family.system_at(0).x_scale.size)
+    for j, (src, known, x0), ms in zip(targets, plans, newton):
+        y, ok = np.array(x0), np.zeros(len(src), bool)
+        if ms:
+            y[ms], ok[ms] = next(solved)
+        _track_into(tracker, state, j, src, known, x0, y, ok, rows)
+    return rows.arrays()
+
+
+def _track_into(tracker: _Tracker, state: _State, j: int, src: list, known: dict,
+                x0: np.ndarray, y: np.ndarray, ok: np.ndarray, rows: "_Rows") -> None:
+    """The outcomes at j of the sources ``src`` (Newton results y, ok; arclength where
+    Newton was not accepted), appended to ``rows``."""
     system = tracker.family.system_at(j)
     tol, fresh = tracker.family.same_tol, []        # fresh: (m, y) of states new to j
     claims: dict[tuple[int, int], list[int]] = {}
@@ -261,28 +315,26 @@ def _track_chunk(tracker: _Tracker, state: _State, j: int,
     for (i, k), ms in claims.items():
         if len(ms) > 1 or (k >= 0 and k in state.claimed.get((i, j), ())):
             ok[ms] = False                  # not one-to-one: continue those by arclength
-    rows = _Rows(system.x_scale.size)
     for m, (i, e) in enumerate(src):
         if m in known:                      # present: j's equilibrium known[m] reached e
-            rows.track(i, e, Outcome.REVERSE, rows.state(j, state.x[j][known[m]], Found.NEWTON,
-                                                         i))
+            rows.track(j, i, e, Outcome.REVERSE, rows.state(j, state.x[j][known[m]],
+                                                            Found.NEWTON, i))
             continue
         if ok[m]:
-            rows.track(i, e, Outcome.NEWTON, rows.state(j, y[m], Found.NEWTON, i))
+            rows.track(j, i, e, Outcome.NEWTON, rows.state(j, y[m], Found.NEWTON, i))
             continue
         b = tracker.arclength(i, j, x0[m])
         for p in b.special_of("fold"):
-            rows.fold(i, e, p.lam, p.x, p.residual)
+            rows.fold(j, i, e, p.lam, p.x, p.residual)
         if b.end_status == EndStatus.LAM_MAX:
             end = system.canonical(b.x[-1:])[0]
-            rows.track(i, e, Outcome.ARRIVED, rows.state(j, end, Found.ARCLENGTH, i))
+            rows.track(j, i, e, Outcome.ARRIVED, rows.state(j, end, Found.ARCLENGTH, i))
         elif b.end_status == EndStatus.LAM_MIN and b.special_of("fold"):
             back = tracker.family.system_at(i).canonical(b.x[-1:])[0]
             rows.state(i, back, Found.ARCLENGTH, j)   # the fold partner, back at i
-            rows.track(i, e, Outcome.FOLD, -1)
+            rows.track(j, i, e, Outcome.FOLD, -1)
         else:
-            rows.track(i, e, Outcome.UNRESOLVED, -1)
-    return rows.arrays()
+            rows.track(j, i, e, Outcome.UNRESOLVED, -1)
 
 
 def _nearest(system: System, xs: np.ndarray, x, tol: float) -> int | None:
@@ -306,11 +358,11 @@ class _Rows:
         self.s.append((case, np.asarray(x, float), int(found), source))
         return len(self.s) - 1
 
-    def track(self, i: int, e: int, outcome: Outcome, hit: int) -> None:
-        self.t.append((i, e, int(outcome), hit))
+    def track(self, j: int, i: int, e: int, outcome: Outcome, hit: int) -> None:
+        self.t.append((j, i, e, int(outcome), hit))
 
-    def fold(self, i: int, e: int, s: float, x, residual: float) -> None:
-        self.f.append((i, e, float(s), np.asarray(x, float), float(residual)))
+    def fold(self, j: int, i: int, e: int, s: float, x, residual: float) -> None:
+        self.f.append((j, i, e, float(s), np.asarray(x, float), float(residual)))
 
     def arrays(self) -> dict:
         def col(rows, k, dtype):
@@ -318,13 +370,14 @@ class _Rows:
 
         def states(rows, k):
             return np.array([r[k] for r in rows]).reshape(-1, self.n)
-        return {"src_case": col(self.t, 0, np.int64), "src_eq": col(self.t, 1, np.int64),
-                "outcome": col(self.t, 2, np.int8), "hit": col(self.t, 3, np.int64),
+        return {"dst_case": col(self.t, 0, np.int64), "src_case": col(self.t, 1, np.int64),
+                "src_eq": col(self.t, 2, np.int64), "outcome": col(self.t, 3, np.int8),
+                "hit": col(self.t, 4, np.int64),
                 "new_case": col(self.s, 0, np.int64), "new_x": states(self.s, 1),
                 "new_found": col(self.s, 2, np.int8), "new_source": col(self.s, 3, np.int64),
-                "fold_case": col(self.f, 0, np.int64), "fold_eq": col(self.f, 1, np.int64),
-                "fold_s": col(self.f, 2, float), "fold_x": states(self.f, 3),
-                "fold_residual": col(self.f, 4, float)}
+                "fold_dst": col(self.f, 0, np.int64), "fold_case": col(self.f, 1, np.int64),
+                "fold_eq": col(self.f, 2, np.int64), "fold_s": col(self.f, 3, float),
+                "fold_x": states(self.f, 4), "fold_residual": col(self.f, 5, float)}
 
 
 # ------------------------------------------------------------------ merging chunks
@@ -353,21 +406,23 @@ def _completeness_grid(state: _State) -> dict[str, np.ndarray]:
 
 
 def _merge_round(family, state: _State, targets: list[int], todos: list, blocks) -> bool:
-    """Apply one round's chunks in target order; True when a new equilibrium was added."""
+    """Apply one round's chunks in order; True when a new equilibrium was added."""
     before = sum(len(x) for x in state.x)
-    for j, todo, b in zip(targets, todos, blocks):
+    for b in blocks:
         index = [state.add(int(c), x, f, int(src), _distance_to(family, int(c)))
                  for c, x, f, src in zip(b["new_case"], b["new_x"], b["new_found"],
                                          b["new_source"])]
-        for i, e, outcome, hit in zip(b["src_case"], b["src_eq"], b["outcome"], b["hit"]):
-            k = index[hit] if hit >= 0 else -1
+        for j, i, e, outcome, hit in zip(b["dst_case"], b["src_case"], b["src_eq"],
+                                         b["outcome"], b["hit"]):
+            j, k = int(j), index[hit] if hit >= 0 else -1
             if k >= 0:
                 state.claimed.setdefault((int(i), j), set()).add(k)
                 state.reached.setdefault((int(i), j), {})[k] = int(e)
             state.tracks.append((int(i), int(e), j, int(outcome), k))
-        for i, e, s, x, res in zip(b["fold_case"], b["fold_eq"], b["fold_s"], b["fold_x"],
-                                   b["fold_residual"]):
-            state.folds.append((int(i), int(e), j, float(s), x, float(res)))
+        for j, i, e, s, x, res in zip(b["fold_dst"], b["fold_case"], b["fold_eq"], b["fold_s"],
+                                      b["fold_x"], b["fold_residual"]):
+            state.folds.append((int(i), int(e), int(j), float(s), x, float(res)))
+    for j, todo in zip(targets, todos):
         for i, _, stop in todo:
             state.processed[(i, j)] = stop
     return sum(len(x) for x in state.x) > before
@@ -394,9 +449,11 @@ def atlas_plan(family: AtlasFamily, axes: tuple[np.ndarray, ...], settings: Atla
                 break
             targets = sorted(work)
             todos = [work[j] for j in targets]
-            compute = (lambda k, t=tuple(targets), w=tuple(todos):
-                       _track_chunk(tracker, state, t[k], w[k]))
-            blocks = yield Stage(f"atlas-p{p}-r{r:03d}", len(targets), compute)
+            g = settings.track_group
+            groups = [(tuple(targets[a:a + g]), tuple(todos[a:a + g]))
+                      for a in range(0, len(targets), g)]
+            compute = (lambda k, gs=tuple(groups): _track_group(tracker, state, *gs[k]))
+            blocks = yield Stage(f"atlas-p{p}-r{r:03d}", len(groups), compute, "chunks")
             _merge_round(family, state, targets, todos, blocks)
             rounds += 1
         todo_ms = sorted({j for _, _, j, o, _ in state.tracks if o == Outcome.UNRESOLVED}

@@ -6,7 +6,9 @@ multistart_cases_job`: the cases of a pass are data of one compiled program). Fo
 tracking, each case is a :class:`~eqscan.multistart.run.System` on the multistart's residual
 (:func:`eqscan.multistart.equilibrium.residual`: unknowns X = (v, α, β, p̂, q̂, r̂, θ, φ) at
 V_ref, traced :class:`~eqscan.multistart.equilibrium.TrimProblem`), so every case and every
-Newton or arclength step runs on kernels compiled once. Between two cases the traced
+Newton or arclength step runs on kernels compiled once; the Newton solves of a tracking
+chunk's target cases share one lane pool on the family form of the same residual
+(:func:`~eqscan.multistart.run.aircraft_systems`: every case's data in one table). Between two cases the traced
 controls, C_T and groups P are blended linearly, s ∈ [0, 1]; the controls and C_T enter them
 affinely, as does x_cg, so there the segment is the parameter itself and a fold's s gives
 its parameter value exactly; for other aircraft fields (mass, density, …) the segment is a
@@ -33,7 +35,8 @@ from eqscan.multistart.augment import augment
 from eqscan.multistart.completeness import report_numbers
 from eqscan.multistart.cases import Cases, multistart_cases_job
 from eqscan.multistart.equilibrium import TrimProblem
-from eqscan.multistart.run import MultistartSettings, System, describe_clusters, multistart_job
+from eqscan.multistart.run import (MultistartSettings, System, aircraft_systems,
+                                   describe_clusters, multistart_job)
 
 #: (name, units, long name) of the per-equilibrium columns :func:`describe` gives.
 COLUMNS = (("alpha_deg", "deg", "angle of attack"), ("beta_deg", "deg", "sideslip"),
@@ -44,7 +47,7 @@ COLUMNS = (("alpha_deg", "deg", "angle of attack"), ("beta_deg", "deg", "sidesli
            ("max_re_eig_per_s", "1/s", "largest real part of the complete model's eigenvalues"),
            ("n_unstable", "1", "eigenvalues with Re > unstable_tol"),
            ("residual_rhs", "1", "max |eom.rhs| at the state"))
-#: Tracking Newton: few lanes (a case's neighbours hold tens of equilibria).
+#: Tracking Newton: lanes of one chunk's solve (its target cases' neighbours' equilibria).
 TRACK_POOL = 64
 
 
@@ -140,9 +143,16 @@ def f16_family(aero: AeroModel, cases: list[F16Case], settings: AtlasSettings) -
     def system_at(j: int) -> System:
         return tracking_system(aero, cases[j])
 
+    @functools.lru_cache(maxsize=None)
+    def case_systems() -> list[System]:
+        V_ref = cases[0].multistart.reference_speed_mps
+        params = [eq.case_params(c.aircraft, c.controls_deg, c.multistart.thrust_fraction,
+                                 V_ref) for c in cases]
+        return aircraft_systems(aero, [c.aircraft for c in cases], params, V_ref)
+
     ms = cases[0].multistart
     solve = dataclasses.replace(ms.solve, pool_size=TRACK_POOL)
     return AtlasFamily(system_at, blend,
                        lambda picks: CasesMultistart(aero, [cases[j] for j in picks]),
                        lambda j, x: describe(aero, cases[j], x, settings), solve,
-                       ms.cluster_tol)
+                       ms.cluster_tol, lambda j: case_systems()[j])

@@ -127,6 +127,9 @@ class AtlasSettings:
     multistart_stride: int = setting(0, lo=0, hi=100_000,
                                      doc="multistart at every k-th case along each dimension "
                                          "(ends included); 0: at the centre case only")
+    track_group: int = setting(32, lo=1, hi=100_000,
+                               doc="target cases per tracking chunk (their Newton solves in "
+                                   "one batch; the checkpoint and executor unit)")
     max_rounds: int = setting(200, lo=1, hi=100_000, doc="tracking rounds per pass, at most")
     max_passes: int = setting(2, lo=1, hi=100, doc="multistart + tracking passes, at most")
     jump_tol: float = setting(1.0, lo=1e-6, hi=100.0,
