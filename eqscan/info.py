@@ -58,7 +58,8 @@ def _atlas(h5_path) -> list[str]:
                  f"equilibria {n['n_equilibria']} (stable {n['n_stable']}, spin {n['n_spin']}; "
                  f"by multistart {n['n_multistart']}, by continuation {n['n_continuation']})",
                  f"tracks: present {int(np.sum(np.isin(outcome, (0, 1, 4))))}, ends at fold "
-                 f"{int(np.sum(outcome == 2))}, unresolved {int(np.sum(outcome == 3))}; "
+                 f"{int(np.sum(outcome == 2))}, leaves range {int(np.sum(outcome == 5))}, "
+                 f"unresolved {int(np.sum(outcome == 3))}; "
                  f"folds located {g['folds/s'].shape[0]}"]
     return lines
 

@@ -37,15 +37,16 @@ def _blend(a, b, s):
     return (a[0] + s * (b[0] - a[0]),)
 
 
-def _family(axes, starts=None, batched=True):
+def _family(axes, starts=None, batched=True, in_range=None):
     """The manufactured family; ``batched``: with its cases as one table of data, so the
-    tracking Newton solves of a chunk share one solve (else one solve per target case)."""
+    tracking Newton solves of a chunk share one solve (else one solve per target case);
+    ``in_range``: the model's range (the multistart and the tracking stay inside it)."""
     grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(axes), -1).T
     starts = (np.array(np.meshgrid(np.linspace(-2, 2, 5), np.linspace(-3, 3, 7)))
               .reshape(2, -1).T if starts is None else starts)
 
     def system_at(j):
-        return System(_residual, (jnp.asarray(grid[j]),), np.ones(2), lambda s: s)
+        return System(_residual, (jnp.asarray(grid[j]),), np.ones(2), lambda s: s, in_range)
 
     def multistart_one(j):
         r = run_core(system_at(j), starts, MS)
@@ -58,7 +59,7 @@ def _family(axes, starts=None, batched=True):
         return {"stable": stable, "spin": np.zeros(len(x), bool)}
 
     def case_system(j):
-        return System(_residual, (), np.ones(2), lambda s: s,
+        return System(_residual, (), np.ones(2), lambda s: s, in_range,
                       case_args=(jnp.asarray(grid),), case=j)
 
     return AtlasFamily(system_at, _blend, lambda cases: PerCaseMultistart(cases, multistart_one),
@@ -170,6 +171,28 @@ def test_chunking_and_batching_do_not_change_the_atlas(manufactured):
     for key, value in manufactured["tracks"].items():
         np.testing.assert_array_equal(one["tracks"][key], value)
     np.testing.assert_allclose(one["folds"]["value"], manufactured["folds"]["value"], atol=1e-9)
+
+
+def test_a_branch_leaving_the_models_range_is_not_unresolved():
+    """With the range x2 < 1.9 the largest root of the cubic (√3 at p2 = 0, 1.97 at
+    p2 = 1.5) leaves it between those grid points: those tracks end as 'leaves model
+    range', nothing is unresolved, no second multistart runs, and every exact root inside
+    the range is found at every grid point."""
+    fam = _family((P1, P2), in_range=lambda x: x[1] < 1.9)
+    a = run_in_memory(fam, (P1, P2), SETTINGS)
+    t = a["tracks"]
+    left = t["outcome"] == Outcome.LEFT_RANGE
+    assert np.any(left) and not np.any(t["outcome"] == Outcome.UNRESOLVED)
+    assert a["multistarted"].sum() == 9
+    p2 = lambda c: P2[np.unravel_index(c, (5, 5))[1]]
+    assert {(p2(i), p2(j)) for i, j in zip(t["src_case"][left], t["dst_case"][left])} == {
+        (0.0, 1.5)}
+    for i1, p1 in enumerate(P1):
+        for i2, v in enumerate(P2):
+            exact = _exact_roots(p1, v)
+            exact = exact[exact[:, 1] < 1.9]
+            got = a["x"][i1, i2][a["present"][i1, i2]]
+            assert len(got) == len(exact), (p1, v, got)
 
 
 def test_multistart_cases_include_both_ends():

@@ -20,7 +20,8 @@ neighbours when their indices differ by one along one dimension. A *pass*:
    parameters, which enter those data affinely (controls, thrust, c.g.), the segment is the
    changing parameter itself. The branch either reaches s = 1 (the equilibrium is present at
    j), or turns at a *fold* (located; the branch comes back to s = 0 on the fold partner),
-   or fails (*unresolved*, counted). A state reached at j, or a fold partner back at i, that
+   or leaves the model's range (``System.in_range``: it does not exist in the model at j,
+   as past a fold, so no multistart is asked for), or fails (*unresolved*, counted). A state reached at j, or a fold partner back at i, that
    is not yet in that case's list is added to it, marked as found by continuation.
 
 Each step is a chunk computed from the state after the previous stage only (rounds are
@@ -68,6 +69,7 @@ class Outcome(enum.IntEnum):
     FOLD = 2          # the branch turns at a fold between i and j (located)
     UNRESOLVED = 3    # the continuation failed
     REVERSE = 4       # present at j: an equilibrium of j was already tracked to this one
+    LEFT_RANGE = 5    # the branch leaves the model's range (in_range) between i and j
 
 
 PRESENT = (Outcome.NEWTON, Outcome.ARRIVED, Outcome.REVERSE)
@@ -75,7 +77,8 @@ PRESENT = (Outcome.NEWTON, Outcome.ARRIVED, Outcome.REVERSE)
 
 OUTCOME_MEANING = {Outcome.NEWTON: "present newton", Outcome.ARRIVED: "present arclength",
                    Outcome.FOLD: "ends at fold", Outcome.UNRESOLVED: "unresolved",
-                   Outcome.REVERSE: "present reverse"}
+                   Outcome.REVERSE: "present reverse",
+                   Outcome.LEFT_RANGE: "leaves model range"}
 
 
 @dataclass(frozen=True)
@@ -125,12 +128,37 @@ class PerCaseMultistart:
 
 @dataclass(frozen=True)
 class Stage:
-    """``n_chunks`` chunks ``compute(i) -> dict of arrays`` named ``name`` (checkpointed)."""
+    """``n_chunks`` chunks ``compute(i) -> dict of arrays`` named ``name`` (checkpointed).
+    ``work`` says what they are as picklable data, so that another process holding the same
+    family computes chunk i as :func:`compute_chunk` ``(family, settings, work, i)``:
+    ``("multistart", cases)`` (block i of the multistart of those cases) or
+    ``("track", groups)`` (:func:`track_group` of ``groups[i]``, a tuple of
+    :class:`Target`)."""
 
     name: str
     n_chunks: int
     compute: Callable[[int], dict]
     unit: str = "cases"
+    work: tuple = ()
+
+
+def compute_chunk(family: AtlasFamily, settings: AtlasSettings, work: tuple, i: int) -> dict:
+    """Chunk i of a stage whose ``work`` is given (:class:`Stage`), computed from the
+    family: the same arrays as the stage's own ``compute(i)``."""
+    kind, data = work
+    if kind == "multistart":
+        return _multistart_job(family, data).compute_block(i)
+    return track_group(_tracker(family, settings), data[i])
+
+
+@functools.lru_cache(maxsize=4)
+def _multistart_job(family: AtlasFamily, cases: tuple[int, ...]):
+    return family.multistart(list(cases))
+
+
+@functools.lru_cache(maxsize=4)
+def _tracker(family: AtlasFamily, settings: AtlasSettings) -> "_Tracker":
+    return _Tracker(family, settings)
 
 
 # ------------------------------------------------------------------ the grid
@@ -263,17 +291,31 @@ class _Tracker:
                                stop_fn=stop, x_scale=si.x_scale)
 
 
-def _sources(state: _State, j: int, todo: list[tuple[int, int, int]]):
-    """The equilibria ``src`` [(i, e)] of j's neighbours pending for j, their states x0,
-    and ``known`` {m: k}: src m was itself reached by tracking j's equilibrium k to i."""
-    src = [(i, e) for i, lo, hi in todo for e in range(lo, hi)]
+class Target(NamedTuple):
+    """What tracking into case ``j`` reads of the state after the previous stage (so a
+    chunk is computable anywhere from its targets alone): the pending equilibria ``src``
+    ((i, e) pairs) of j's neighbours and their states ``x0``; ``known`` {m: k}: source m
+    was itself reached by tracking j's equilibrium k to i; j's list ``x_j``; ``claimed``
+    {i: equilibria of j already reached from i}."""
+
+    j: int
+    src: tuple
+    x0: np.ndarray
+    known: dict
+    x_j: np.ndarray
+    claimed: dict
+
+
+def _target(state: _State, j: int, todo: list[tuple[int, int, int]]) -> Target:
+    src = tuple((i, e) for i, lo, hi in todo for e in range(lo, hi))
     known = {m: state.reached[(j, i)][e] for m, (i, e) in enumerate(src)
              if e in state.reached.get((j, i), {})}
-    return src, known, np.stack([state.x[i][e] for i, e in src])
+    claimed = {i: frozenset(state.claimed.get((i, j), ())) for i, _, _ in todo}
+    return Target(j, src, np.stack([state.x[i][e] for i, e in src]), known,
+                  np.array(state.x[j]), claimed)
 
 
-def _track_group(tracker: _Tracker, state: _State, targets: tuple[int, ...],
-                 todos: tuple) -> dict:
+def track_group(tracker: _Tracker, targets: tuple[Target, ...]) -> dict:
     """Every pending equilibrium of each target's neighbours tracked to that target
     (module docstring); the Newton solves of all targets in one batch.
 
@@ -281,23 +323,22 @@ def _track_group(tracker: _Tracker, state: _State, targets: tuple[int, ...],
     ``outcome``, ``hit``: index into the new states ``new_x`` of cases ``new_case``), the
     new states with how they were found, and the located folds (``fold_dst``: the target).
     """
-    plans = [_sources(state, j, todo) for j, todo in zip(targets, todos)]
-    newton = [[m for m in range(len(src)) if m not in known] for src, known, _ in plans]
-    solved = iter(tracker.newton([(j, x0[ms]) for j, (_, _, x0), ms in
-                                  zip(targets, plans, newton) if ms]))
+    newton = [[m for m in range(len(t.src)) if m not in t.known] for t in targets]
+    solved = iter(tracker.newton([(t.j, t.x0[ms]) for t, ms in zip(targets, newton) if ms]))
     rows = _Rows(tracker.family.system_at(0).x_scale.size)
-    for j, (src, known, x0), ms in zip(targets, plans, newton):
-        y, ok = np.array(x0), np.zeros(len(src), bool)
+    for t, ms in zip(targets, newton):
+        y, ok = np.array(t.x0), np.zeros(len(t.src), bool)
         if ms:
             y[ms], ok[ms] = next(solved)
-        _track_into(tracker, state, j, src, known, x0, y, ok, rows)
+        _track_into(tracker, t, y, ok, rows)
     return rows.arrays()
 
 
-def _track_into(tracker: _Tracker, state: _State, j: int, src: list, known: dict,
-                x0: np.ndarray, y: np.ndarray, ok: np.ndarray, rows: "_Rows") -> None:
-    """The outcomes at j of the sources ``src`` (Newton results y, ok; arclength where
+def _track_into(tracker: _Tracker, t: Target, y: np.ndarray, ok: np.ndarray,
+                rows: "_Rows") -> None:
+    """The outcomes at t.j of the sources ``t.src`` (Newton results y, ok; arclength where
     Newton was not accepted), appended to ``rows``."""
+    j, src, known, x0 = t.j, t.src, t.known, t.x0
     system = tracker.family.system_at(j)
     tol, fresh = tracker.family.same_tol, []        # fresh: (m, y) of states new to j
     claims: dict[tuple[int, int], list[int]] = {}
@@ -305,7 +346,7 @@ def _track_into(tracker: _Tracker, state: _State, j: int, src: list, known: dict
         claims.setdefault((src[m][0], k), []).append(m)
     for m, (i, e) in enumerate(src):
         if ok[m]:
-            k = _nearest(system, state.x[j], y[m], tol)
+            k = _nearest(system, t.x_j, y[m], tol)
             if k is None:
                 first = _nearest(system, np.array([f[1] for f in fresh]).reshape(-1, y.shape[1]),
                                  y[m], tol)
@@ -313,11 +354,11 @@ def _track_into(tracker: _Tracker, state: _State, j: int, src: list, known: dict
                 fresh.append((m, y[m]))
             claims.setdefault((i, k), []).append(m)
     for (i, k), ms in claims.items():
-        if len(ms) > 1 or (k >= 0 and k in state.claimed.get((i, j), ())):
+        if len(ms) > 1 or (k >= 0 and k in t.claimed.get(i, ())):
             ok[ms] = False                  # not one-to-one: continue those by arclength
     for m, (i, e) in enumerate(src):
         if m in known:                      # present: j's equilibrium known[m] reached e
-            rows.track(j, i, e, Outcome.REVERSE, rows.state(j, state.x[j][known[m]],
+            rows.track(j, i, e, Outcome.REVERSE, rows.state(j, t.x_j[known[m]],
                                                             Found.NEWTON, i))
             continue
         if ok[m]:
@@ -333,6 +374,8 @@ def _track_into(tracker: _Tracker, state: _State, j: int, src: list, known: dict
             back = tracker.family.system_at(i).canonical(b.x[-1:])[0]
             rows.state(i, back, Found.ARCLENGTH, j)   # the fold partner, back at i
             rows.track(j, i, e, Outcome.FOLD, -1)
+        elif b.end_status == EndStatus.STOP_FN:     # the tracker's stop: out of in_range
+            rows.track(j, i, e, Outcome.LEFT_RANGE, -1)
         else:
             rows.track(j, i, e, Outcome.UNRESOLVED, -1)
 
@@ -441,7 +484,8 @@ def atlas_plan(family: AtlasFamily, axes: tuple[np.ndarray, ...], settings: Atla
     rounds = 0
     for p in range(settings.max_passes):
         job = family.multistart(todo_ms)
-        blocks = yield Stage(f"atlas-ms{p}", job.n_blocks, job.compute_block, "chunks")
+        blocks = yield Stage(f"atlas-ms{p}", job.n_blocks, job.compute_block, "chunks",
+                             ("multistart", tuple(todo_ms)))
         _merge_multistart(family, state, todo_ms, job.finish(blocks))
         for r in range(settings.max_rounds):
             work = state.pending(shape)
@@ -449,11 +493,12 @@ def atlas_plan(family: AtlasFamily, axes: tuple[np.ndarray, ...], settings: Atla
                 break
             targets = sorted(work)
             todos = [work[j] for j in targets]
+            inputs = tuple(_target(state, j, w) for j, w in zip(targets, todos))
             g = settings.track_group
-            groups = [(tuple(targets[a:a + g]), tuple(todos[a:a + g]))
-                      for a in range(0, len(targets), g)]
-            compute = (lambda k, gs=tuple(groups): _track_group(tracker, state, *gs[k]))
-            blocks = yield Stage(f"atlas-p{p}-r{r:03d}", len(groups), compute, "chunks")
+            groups = tuple(inputs[a:a + g] for a in range(0, len(inputs), g))
+            blocks = yield Stage(f"atlas-p{p}-r{r:03d}", len(groups),
+                                 lambda k, gs=groups: track_group(tracker, gs[k]), "chunks",
+                                 ("track", groups))
             _merge_round(family, state, targets, todos, blocks)
             rounds += 1
         todo_ms = sorted({j for _, _, j, o, _ in state.tracks if o == Outcome.UNRESOLVED}

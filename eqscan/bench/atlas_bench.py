@@ -77,7 +77,7 @@ def run(*, quick: bool = False, n_sample: int = 3, log=print) -> dict:
         checks.append(check_case(aero, atlas, cases[j], j))
         log(f"atlas: case {j}: full multistart {checks[-1]['n_full']}, atlas "
             f"{checks[-1]['n_atlas']}, missing {checks[-1]['missing']}")
-    outcomes = np.bincount(atlas["tracks"]["outcome"], minlength=5)
+    outcomes = np.bincount(atlas["tracks"]["outcome"], minlength=6)
     return {"shape": list(atlas["shape"]), "wall_s": wall, "cpu_s": cpu, "target_s": TARGET_S,
             "load_average_before": load0, "load_average_after": load1,
             "n_equilibria": int(atlas["counts"]["n_equilibria"].sum()),
@@ -86,6 +86,6 @@ def run(*, quick: bool = False, n_sample: int = 3, log=print) -> dict:
             "n_folds": int(len(atlas["folds"]["s"])), "rounds": int(atlas["rounds"]),
             "tracks": {"newton": int(outcomes[0]), "arclength": int(outcomes[1]),
                        "fold": int(outcomes[2]), "unresolved": int(outcomes[3]),
-                       "reverse": int(outcomes[4])},
+                       "reverse": int(outcomes[4]), "left_range": int(outcomes[5])},
             "sample": checks,
             "complete_on_sample": all(not c["missing"] for c in checks)}

@@ -21,7 +21,8 @@
                                  f1, good_turing_missing, chao1_unseen, …; NaN: no multistart)
       tracks/                    table (row): src_case, src_eq, dst_case, dst_eq, outcome
                                  (flags: present_newton, present_arclength, ends_at_fold,
-                                 unresolved, present_reverse)
+                                 unresolved, present_reverse,
+                                 leaves_model_range)
       folds/                     table (row): src_case, src_eq, dst_case, dimension (index),
                                  value (the parameter at the fold), s, residual, the unknowns
 
