@@ -19,6 +19,7 @@ from eqscan._settings import ConfigError, settings_to_dict
 from eqscan.atlas.core import atlas_plan, drive
 from eqscan.atlas.f16 import F16Case, f16_family
 from eqscan.atlas.settings import key_unit
+from eqscan.atlas_units import AtlasUnits
 from eqscan.config.loader import _toml_value, build_config, config_to_toml
 from eqscan.config.schema import StudyConfig
 from eqscan.io.atlas_file import Dimension, write_atlas
@@ -61,21 +62,27 @@ def dimensions(config: StudyConfig) -> list[Dimension]:
 
 def compute_atlas(config: StudyConfig, base_tree: dict | None, origin: str, *, store: ChunkStore | None
                   = None, resume: bool = False, quiet: bool = False,
-                  cases: list[F16Case] | None = None) -> dict:
+                  cases: list[F16Case] | None = None, executor=None) -> dict:
     """The atlas as :func:`eqscan.atlas.core.finish` gives it; each stage's chunks through
     ``store`` (checkpointed) when given, else in memory (``cases``: :func:`atlas_cases`'s,
-    when already built)."""
+    when already built); ``executor`` (:mod:`eqscan.io.executor`, with a store): where the
+    chunks are computed, as :class:`~eqscan.atlas_units.AtlasUnits`."""
     cases = atlas_cases(config, base_tree, origin) if cases is None else cases
-    _, aero = load_aero(config.aero)
+    tables, aero = load_aero(config.aero)
     family = f16_family(aero, cases, config.atlas)
+    tables_dir = str(Path(tables.directory).resolve())
+    units = lambda stage: AtlasUnits.of(stage, config, base_tree, origin, tables_dir,
+                                        tables.sha256)
     return drive_plan(atlas_plan(family, config.atlas.axes(), config.atlas), store, resume,
-                      quiet)
+                      quiet, units=units, executor=executor)
 
 
-def drive_plan(plan, store: ChunkStore | None, resume: bool = False, quiet: bool = False) -> dict:
+def drive_plan(plan, store: ChunkStore | None, resume: bool = False, quiet: bool = False, *,
+               units=None, executor=None) -> dict:
     """Run the stages of an atlas plan (:func:`eqscan.atlas.core.atlas_plan`), each through
     :func:`~eqscan.io.checkpoint.run_chunks` on ``store`` (None: in memory), with progress;
-    returns the plan's result."""
+    ``units(stage)`` makes the stage's picklable compute for ``executor`` (default: the
+    stage's own compute, here); returns the plan's result."""
     def run_stage(stage):
         prog = Progress(stage.n_chunks, stage.name, quiet=quiet, unit=stage.unit)
         if store is None:
@@ -85,7 +92,9 @@ def drive_plan(plan, store: ChunkStore | None, resume: bool = False, quiet: bool
                 prog.update()
                 raise_if_signalled()
         else:
-            blocks = run_chunks(stage.name, stage.n_chunks, stage.compute, store, resume, prog)
+            compute = stage.compute if units is None else units(stage)
+            blocks = run_chunks(stage.name, stage.n_chunks, compute, store, resume, prog,
+                                executor=executor)
         prog.close()
         return blocks
     return drive(plan, run_stage)
@@ -93,8 +102,9 @@ def drive_plan(plan, store: ChunkStore | None, resume: bool = False, quiet: bool
 
 def run_atlas(config: StudyConfig, out_path: str | Path, *, base_tree: dict | None = None,
               origin: str = "configuration", overwrite: bool = False, resume: bool = False,
-              quiet: bool = False) -> Path:
-    """The atlas of ``config`` into ``out_path`` (module docstring)."""
+              quiet: bool = False, executor=None) -> Path:
+    """The atlas of ``config`` into ``out_path`` (module docstring); ``executor``: where
+    the chunks are computed (:mod:`eqscan.io.executor`; default: this process)."""
     out_path = Path(out_path)
     check_output_target(out_path, overwrite)
     with OutputLock(out_path, quiet=quiet):
@@ -107,7 +117,7 @@ def run_atlas(config: StudyConfig, out_path: str | Path, *, base_tree: dict | No
                            config=config_to_toml(config) + "atlas" + tables.sha256)
         t0 = time.perf_counter()
         atlas = compute_atlas(config, base_tree, origin, store=store, resume=resume,
-                              quiet=quiet, cases=cases)
+                              quiet=quiet, cases=cases, executor=executor)
         log.info("atlas: %d cases (%.1f s)", config.atlas.n_cases, time.perf_counter() - t0)
         raise_if_signalled()
         try:

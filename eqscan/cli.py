@@ -213,16 +213,25 @@ def _add_job_commands(sub) -> None:
                                   "thrust and aircraft parameters (docs/atlas.md)", _cmd_atlas)
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run from its last finished case")
+    _add_execution_options(p)
 
 
 def _cmd_atlas(args) -> int:
     """``eqscan atlas CONFIG``: every equilibrium over the ``[atlas]`` grid, one file, figures."""
     from eqscan.atlas_study import run_atlas
+    if args.shard:
+        raise ConfigError(f"eqscan atlas --shard {args.shard}: each tracking round reads the "
+                          f"results of the one before, so the atlas has no static shares; "
+                          f"use --executor ray (docs/atlas.md)")
     config, tree, origin = _load(args)
     out = Path(args.output) if args.output else _default_out(args.config)
     check_output_target(out, args.overwrite)
-    path = run_atlas(config, out, base_tree=tree, origin=origin, overwrite=args.overwrite,
-                     resume=args.resume, quiet=args.quiet)
+    executor = _executor(args)
+    try:
+        path = run_atlas(config, out, base_tree=tree, origin=origin, overwrite=args.overwrite,
+                         resume=args.resume, quiet=args.quiet, executor=executor)
+    finally:
+        getattr(executor, "shutdown", lambda: None)()
     if not args.quiet:
         print(f"wrote {path}", file=sys.stderr)
     if not args.no_figures:

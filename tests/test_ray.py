@@ -120,3 +120,42 @@ def test_a_killed_driver_resumes_to_the_same_file(cluster, single, tmp_path):
                           timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     assert_same_file(one, out)
+
+
+TINY_ATLAS = """stages = ["multistart"]
+[multistart]
+chunk_size = 128
+[multistart.grid]
+kind = "sobol"
+n_sobol = 192
+[multistart.solve]
+pool_size = 64                 # the tracking pool's size: one compiled pool for both
+[atlas]
+multistart_stride = 2          # cases 0 and 2 multistarted, case 1 by tracking
+track_group = 1                # one target case per tracking unit
+[[atlas.dimensions]]
+key = "controls.dr_deg"
+values = [-1.0, 0.0, 1.0]
+"""
+
+
+def test_ray_atlas_is_the_single_process_file(cluster, tmp_path):
+    """eqscan atlas with every chunk a Ray task (the multistart pool's chunks and each
+    tracking round's target cases, rebuilt on the workers from the configuration): the
+    file is the single-process file dataset by dataset."""
+    import tomllib
+
+    from eqscan.atlas_study import run_atlas
+    from eqscan.config.loader import build_config
+    from eqscan.config.schema import StudyConfig
+    tree = tomllib.loads(TINY_ATLAS)
+    config = build_config(StudyConfig, tree, origin="tiny_atlas.toml")
+    one = run_atlas(config, tmp_path / "one.h5", base_tree=tree, origin="tiny_atlas.toml",
+                    quiet=True)
+    out = run_atlas(config, tmp_path / "ray.h5", base_tree=tree, origin="tiny_atlas.toml",
+                    quiet=True, executor=RayExecutor(max_in_flight=1))   # one worker compiles
+    assert_same_file(one, out, min_datasets=30)
+    import h5py
+    with h5py.File(out) as f:          # the tracking ran: case 1 holds equilibria
+        assert f["atlas/multistarted"][()].tolist() == [1, 0, 1]
+        assert f["atlas/n_equilibria"][1] > 0 and f["atlas/tracks/outcome"].shape[0] > 0
