@@ -2,6 +2,7 @@
 one case against the plain multistart, and bad [atlas] input (docs/atlas.md)."""
 
 import dataclasses
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -317,3 +318,12 @@ def test_the_multistarts_completeness_reports_are_in_the_file(manufactured, tmp_
         np.testing.assert_equal([n_conv[j], gt[j]],     # NaN = NaN: no start converged
                                 [want["n_converged"], want["good_turing_missing"]])
     assert np.nanmax(n_conv) > 0          # some multistarted case has roots (p1 > 0)
+
+
+def test_atlas_shard_is_refused_with_the_reason(tmp_path, capsys):
+    """eqscan atlas --shard: one error before any work (a round needs the rounds before it)."""
+    from eqscan.cli import main
+    config = str(Path(__file__).resolve().parents[1] / "configs" / "atlas.toml")
+    assert main(["atlas", config, "--shard", "0/2", "-o", str(tmp_path / "a.h5"), "-q"]) == 2
+    assert "no static shares" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
