@@ -2,6 +2,7 @@
 one case against the plain multistart, and bad [atlas] input (docs/atlas.md)."""
 
 import dataclasses
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -37,13 +38,16 @@ def _blend(a, b, s):
     return (a[0] + s * (b[0] - a[0]),)
 
 
-def _family(axes, starts=None):
+def _family(axes, starts=None, batched=True, in_range=None):
+    """The manufactured family; ``batched``: with its cases as one table of data, so the
+    tracking Newton solves of a chunk share one solve (else one solve per target case);
+    ``in_range``: the model's range (the multistart and the tracking stay inside it)."""
     grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(axes), -1).T
     starts = (np.array(np.meshgrid(np.linspace(-2, 2, 5), np.linspace(-3, 3, 7)))
               .reshape(2, -1).T if starts is None else starts)
 
     def system_at(j):
-        return System(_residual, (jnp.asarray(grid[j]),), np.ones(2), lambda s: s)
+        return System(_residual, (jnp.asarray(grid[j]),), np.ones(2), lambda s: s, in_range)
 
     def multistart_one(j):
         r = run_core(system_at(j), starts, MS)
@@ -55,11 +59,15 @@ def _family(axes, starts=None):
         stable = (x[:, 0] > 0) & (3 * x[:, 1] ** 2 - 3 > 0) if len(x) else np.zeros(0, bool)
         return {"stable": stable, "spin": np.zeros(len(x), bool)}
 
+    def case_system(j):
+        return System(_residual, (), np.ones(2), lambda s: s, in_range,
+                      case_args=(jnp.asarray(grid),), case=j)
+
     return AtlasFamily(system_at, _blend, lambda cases: PerCaseMultistart(cases, multistart_one),
-                       describe, SOLVE, 1e-6)
+                       describe, SOLVE, 1e-6, case_system if batched else None)
 
 
-SETTINGS = AtlasSettings(multistart_stride=2)
+SETTINGS = AtlasSettings(multistart_stride=2, track_group=4)   # several chunks per round
 
 
 @pytest.fixture(scope="module")
@@ -149,6 +157,43 @@ def test_resume_equals_uninterrupted(manufactured):
     for group in ("tracks", "folds", "counts"):
         for key, value in manufactured[group].items():
             np.testing.assert_array_equal(resumed[group][key], value)
+
+
+def test_chunking_and_batching_do_not_change_the_atlas(manufactured):
+    """One target case per chunk, solved one solve per case, gives the atlas of four
+    targets per chunk in one batched solve: the same equilibria in the same order, the
+    same tracks and folds."""
+    one = run_in_memory(_family((P1, P2), batched=False), (P1, P2),
+                        dataclasses.replace(SETTINGS, track_group=1))
+    np.testing.assert_array_equal(one["present"], manufactured["present"])
+    np.testing.assert_allclose(one["x"], manufactured["x"], rtol=0, atol=1e-12)
+    for key in ("found_by", "source_case", "sheet"):
+        np.testing.assert_array_equal(one[key], manufactured[key])
+    for key, value in manufactured["tracks"].items():
+        np.testing.assert_array_equal(one["tracks"][key], value)
+    np.testing.assert_allclose(one["folds"]["value"], manufactured["folds"]["value"], atol=1e-9)
+
+
+def test_a_branch_leaving_the_models_range_is_not_unresolved():
+    """With the range x2 < 1.9 the largest root of the cubic (√3 at p2 = 0, 1.97 at
+    p2 = 1.5) leaves it between those grid points: those tracks end as 'leaves model
+    range', nothing is unresolved, no second multistart runs, and every exact root inside
+    the range is found at every grid point."""
+    fam = _family((P1, P2), in_range=lambda x: x[1] < 1.9)
+    a = run_in_memory(fam, (P1, P2), SETTINGS)
+    t = a["tracks"]
+    left = t["outcome"] == Outcome.LEFT_RANGE
+    assert np.any(left) and not np.any(t["outcome"] == Outcome.UNRESOLVED)
+    assert a["multistarted"].sum() == 9
+    p2 = lambda c: P2[np.unravel_index(c, (5, 5))[1]]
+    assert {(p2(i), p2(j)) for i, j in zip(t["src_case"][left], t["dst_case"][left])} == {
+        (0.0, 1.5)}
+    for i1, p1 in enumerate(P1):
+        for i2, v in enumerate(P2):
+            exact = _exact_roots(p1, v)
+            exact = exact[exact[:, 1] < 1.9]
+            got = a["x"][i1, i2][a["present"][i1, i2]]
+            assert len(got) == len(exact), (p1, v, got)
 
 
 def test_multistart_cases_include_both_ends():
@@ -273,3 +318,12 @@ def test_the_multistarts_completeness_reports_are_in_the_file(manufactured, tmp_
         np.testing.assert_equal([n_conv[j], gt[j]],     # NaN = NaN: no start converged
                                 [want["n_converged"], want["good_turing_missing"]])
     assert np.nanmax(n_conv) > 0          # some multistarted case has roots (p1 > 0)
+
+
+def test_atlas_shard_is_refused_with_the_reason(tmp_path, capsys):
+    """eqscan atlas --shard: one error before any work (a round needs the rounds before it)."""
+    from eqscan.cli import main
+    config = str(Path(__file__).resolve().parents[1] / "configs" / "atlas.toml")
+    assert main(["atlas", config, "--shard", "0/2", "-o", str(tmp_path / "a.h5"), "-q"]) == 2
+    assert "no static shares" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
