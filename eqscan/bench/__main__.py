@@ -32,7 +32,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="benchmarks/results.json", help="JSON results")
     p.add_argument("--plot", default=None,
                    help="PNG of throughput vs work size (default docs/performance.png; none "
-                        "with --quick unless given)")
+                        "with --quick unless given; 'none': no figure)")
     p.add_argument("--budget", type=float, default=None,
                    help="seconds per case; a size predicted to exceed it is skipped "
                         "(default 200, quick 20)")
@@ -394,6 +394,7 @@ def main(argv=None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1, allow_nan=True))
     plot_path = args.plot or (None if args.quick else "docs/performance.png")
+    plot_path = None if plot_path == "none" else plot_path
     if plot_path:
         plot(res, plot_path)
         res["meta"]["plot"] = plot_path
