@@ -14,7 +14,7 @@ inputs, so the driver saves the same arrays as a single-process run (tested).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar
+from typing import Any
 
 from eqscan._cache import cached
 from eqscan.atlas.core import Stage, compute_chunk
@@ -34,7 +34,6 @@ class AtlasUnits:
     table_hash: str
     work: tuple
     compute: Any = dataclasses.field(default=None, compare=False, repr=False)
-    thread_safe: ClassVar[bool] = False        # chunks share the driver's compiled pools
 
     @classmethod
     def of(cls, stage: Stage, config: StudyConfig, base_tree: dict | None, origin: str,
