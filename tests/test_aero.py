@@ -53,9 +53,13 @@ def test_build_up_matches_independent_transcription(tables, aero_linear, rng):
     p, q, r = rng.uniform(-1, 1, (3, n))
     V, x_cg = rng.uniform(50, 200, n), 0.3
     ref = _reference_totals(tables, alpha, beta, de, da, dr, lef, p, q, r, V, x_cg)
-    c = coefficients(aero_linear, np.deg2rad(alpha), np.deg2rad(beta), da, de, dr, lef, x_cg,
-                     3.450336 / 9.144)
-    got = c.totals(p * 9.144 / (2 * V), q * 3.450336 / (2 * V), r * 9.144 / (2 * V))
+
+    @jax.jit
+    def totals(alpha, beta, da, de, dr, lef, p, q, r, V):
+        c = coefficients(aero_linear, jnp.deg2rad(alpha), jnp.deg2rad(beta), da, de, dr, lef,
+                         x_cg, 3.450336 / 9.144)
+        return c.totals(p * 9.144 / (2 * V), q * 3.450336 / (2 * V), r * 9.144 / (2 * V))
+    got = totals(alpha, beta, de=de, da=da, dr=dr, lef=lef, p=p, q=q, r=r, V=V)
     for name, g, e in zip("x y z l m n".split(), got, ref):
         np.testing.assert_allclose(g, e, atol=1e-12, err_msg=f"C{name}")
 
@@ -64,9 +68,10 @@ def test_grid_path_equals_point_path(aero, rng):
     alpha = jnp.deg2rad(jnp.linspace(-25, 95, 61))
     beta = jnp.deg2rad(jnp.linspace(-33, 33, 23))
     lef = 1.38 * jnp.rad2deg(alpha) + 1.45
-    grid = coefficients_on_grid(aero, alpha, beta, 3.0, -7.0, 5.0, lef, 0.31, 0.377)
+    grid = jax.jit(coefficients_on_grid)(aero, alpha, beta, 3.0, -7.0, 5.0, lef, 0.31, 0.377)
     A, B = jnp.meshgrid(alpha, beta, indexing="ij")
-    pts = coefficients(aero, A, B, 3.0, -7.0, 5.0, 1.38 * jnp.rad2deg(A) + 1.45, 0.31, 0.377)
+    pts = jax.jit(coefficients)(aero, A, B, 3.0, -7.0, 5.0, 1.38 * jnp.rad2deg(A) + 1.45,
+                                0.31, 0.377)
     for g, p in zip(grid, pts):
         np.testing.assert_allclose(jnp.broadcast_to(g, A.shape), p, atol=1e-13)
 
@@ -80,14 +85,17 @@ def test_range_flags(aero):
 
 
 def test_jacfwd_equals_jacrev_and_finite_differences(aero, rng):
+    """Each of f, jacfwd(f), jacrev(f) compiled once (op by op they cost ~30 s CPU)."""
+    @jax.jit
     def f(z):
         c = coefficients(aero, z[0], z[1], z[2], z[3], z[4], z[5])
         return jnp.stack(c.totals(0.01, 0.02, -0.01))
+    jacfwd, jacrev = jax.jit(jax.jacfwd(f)), jax.jit(jax.jacrev(f))
     for _ in range(5):
         z = jnp.array([np.deg2rad(rng.uniform(-15, 85)), np.deg2rad(rng.uniform(-28, 28)),
                        rng.uniform(-20, 20), rng.uniform(-20, 20), rng.uniform(-25, 25),
                        rng.uniform(2, 23)])
-        jf, jr = jax.jacfwd(f)(z), jax.jacrev(f)(z)
+        jf, jr = jacfwd(z), jacrev(z)
         np.testing.assert_allclose(jf, jr, rtol=1e-12, atol=1e-14)
         h = 1e-6
         fd = jnp.stack([(f(z + h * e) - f(z - h * e)) / (2 * h) for e in jnp.eye(6)], axis=1)
