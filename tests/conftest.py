@@ -11,9 +11,17 @@ from eqscan.model.tables import load_tables
 
 @pytest.fixture(scope="session", autouse=True)
 def _compilation_cache(tmp_path_factory):
-    """Identical computations compiled by different tests share one XLA compilation."""
+    """Identical computations compiled by different tests share one XLA compilation; under
+    pytest-xdist the workers share one cache, so a kernel compiled by one worker is loaded
+    by the other (an entry read while the other worker is still writing it fails JAX's
+    check and is compiled again, with a warning)."""
     import os
-    os.environ["EQSCAN_JAX_CACHE"] = str(tmp_path_factory.mktemp("jax_cache"))
+    if os.environ.get("PYTEST_XDIST_WORKER"):     # basetemp/popen-gwN: share the parent
+        path = tmp_path_factory.getbasetemp().parent / "jax_cache"
+        path.mkdir(exist_ok=True)
+    else:
+        path = tmp_path_factory.mktemp("jax_cache")
+    os.environ["EQSCAN_JAX_CACHE"] = str(path)
     os.environ["EQSCAN_JAX_CACHE_MIN_COMPILE_S"] = "0"     # CLI subprocesses inherit both
     from eqscan.cli import enable_compilation_cache
     enable_compilation_cache()
