@@ -35,18 +35,19 @@ def test_gravity_and_engine_terms_are_exercised(aero, aircraft, rng):
     """The agreement above must not hold with a wrong gravity or engine term."""
     V_e, x, u, C_T = _random_case(rng, aircraft)
     P = aircraft.nondim(aircraft.CW_from_speed(V_e))
-    a = eom.rhs(aero, P, x, u, C_T)
-    wrong_h = eom.rhs(aero, P.__class__(**{**P.__dict__, "h": -P.h}), x, u, C_T)
+    rhs = jax.jit(eom.rhs)                  # compiled (twice: C_W given or not), not op by op
+    a = rhs(aero, P, x, u, C_T)
+    wrong_h = rhs(aero, P.__class__(**{**P.__dict__, "h": -P.h}), x, u, C_T)
     assert jnp.max(jnp.abs(a - wrong_h)[3:6]) > 1e-8
-    wrong_g = eom.rhs(aero, P, x, u, C_T, C_W=1.01 * P.C_W)
+    wrong_g = rhs(aero, P, x, u, C_T, C_W=1.01 * P.C_W)
     assert jnp.max(jnp.abs(a - wrong_g)[:3]) > 1e-6
 
 
 def test_rhs_jacobian_forward_reverse_and_fd(aero, aircraft, rng):
     V_e, x, u, C_T = _random_case(rng, aircraft)
     P = aircraft.nondim(aircraft.CW_from_speed(V_e))
-    f = lambda z: eom.rhs(aero, P, z, u, C_T)
-    jf, jr = jax.jacfwd(f)(x), jax.jacrev(f)(x)
+    f = jax.jit(lambda z: eom.rhs(aero, P, z, u, C_T))     # compiled once, not op by op
+    jf, jr = jax.jit(jax.jacfwd(f))(x), jax.jit(jax.jacrev(f))(x)
     np.testing.assert_allclose(jf, jr, rtol=1e-11, atol=1e-13)
     h = 1e-6
     fd = jnp.stack([(f(x + h * e) - f(x - h * e)) / (2 * h) for e in jnp.eye(10)], axis=1)
