@@ -29,14 +29,21 @@ def _state(y):
     return jnp.concatenate([jnp.ones(1), jnp.asarray(y), jnp.zeros(2)])
 
 
+# the complete model's rows and the reduced formulas, compiled once for the point checks
+# below (op by op they cost ~30 s CPU)
+_rhs_speed_balanced = jax.jit(eom.rhs_speed_balanced)
+_body_coefficients = jax.jit(eom.body_coefficients)
+_reduced_at_points = jax.jit(reduced_at_points)
+
+
 def test_eqs_10_11_follow_from_the_complete_model(aero, aircraft, rng):
     """α̇, β̇ of Eqs. (10), (11) = rows of the complete model with C_T from v̇ = 0 (C_W = 0)."""
     P = eom.static_lef(aircraft.nondim(0.0))
     for _ in range(50):
         y = np.array([np.deg2rad(rng.uniform(-15, 80)), np.deg2rad(rng.uniform(-28, 28)),
                       *rng.uniform(-0.05, 0.05, 3), 20.0, 21.0])
-        f, C_T = eom.rhs_speed_balanced(aero, P, _state(y), eom.Controls(), 0.0)
-        Cx, Cy, Cz, *_ = eom.body_coefficients(aero, P, _state(y), eom.Controls())
+        f, C_T = _rhs_speed_balanced(aero, P, _state(y), eom.Controls(), 0.0)
+        Cx, Cy, Cz, *_ = _body_coefficients(aero, P, _state(y), eom.Controls())
         a, b, p, q, r = y[:5]
         ca, sa, cb, tb = np.cos(a), np.sin(a), np.cos(b), np.tan(b)
         alpha_dot = q - (r * sa + p * ca) * tb / P.A + (Cy * sa * tb + Cz) / (2 * P.mu * ca * cb)
@@ -53,13 +60,13 @@ def test_eqs_12_to_21_zero_the_complete_model(aero, aircraft, rng):
     n_checked = 0
     while n_checked < 30:
         a, b = np.deg2rad(rng.uniform(-15, 80)), np.deg2rad(rng.uniform(-28, 28))
-        fr = reduced_at_points(aero, P0, a, b, eom.Controls())
+        fr = _reduced_at_points(aero, P0, a, b, eom.Controls())
         if fr.delta <= 0:
             continue
         for k in range(2):
             lc, lef = eom.lef_equilibrium_deg(P0, a)
             y = np.array([a, b, fr.p[k], fr.q[k], fr.r[k], lc, lef])
-            f, _ = eom.rhs_speed_balanced(aero, P, _state(y), eom.Controls(), 0.0)
+            f, _ = _rhs_speed_balanced(aero, P, _state(y), eom.Controls(), 0.0)
             scale = max(1.0, abs(float(fr.p[k])) ** 2)
             assert abs(f[1]) < 1e-11 * scale and abs(f[2]) < 1e-11 * scale
             roll = P.Ix * f[3] - P.Ixz * f[5]
