@@ -112,6 +112,9 @@ def _box_enclosure_2d(aero, T, lo, hi):
     return cl.bernstein_range_2d(c, e, sa.L3, sb.L3), sa.inside & sb.inside
 
 
+_evaluate = jax.jit(evaluate)         # the fit's point values, compiled once per shape
+
+
 def _boxes_in_cells(aero, n, frac):
     ka, kb = np.asarray(aero.alpha1.knots), np.asarray(aero.beta1.knots)
     ia, ib = RNG.integers(0, ka.size - 1, n), RNG.integers(0, kb.size - 1, n)
@@ -133,7 +136,7 @@ def test_every_fitted_table_enclosure_holds_point_values(tables, method):
     assert bool(jnp.all(inside))
     pts = lo[:, None, :] + RNG.uniform(size=(300, 32, 2)) * (hi - lo)[:, None, :]
     for k in range(T.shape[0]):
-        v = np.asarray(evaluate((aero.alpha1, aero.beta1), T[k], pts[..., 0], pts[..., 1]))
+        v = np.asarray(_evaluate((aero.alpha1, aero.beta1), T[k], pts[..., 0], pts[..., 1]))
         tol = 1e-13 * np.max(np.abs(np.asarray(T[k])))     # the point evaluation's own rounding
         assert np.all(v >= np.asarray(enc.lo[k])[:, None] - tol)
         assert np.all(v <= np.asarray(enc.hi[k])[:, None] + tol)
@@ -156,7 +159,7 @@ def test_table_enclosure_excess_shrinks_quadratically(aero):
         pa = lo[:, 0, None, None] + g[None, :, None] * (hi - lo)[:, 0, None, None]
         pb = lo[:, 1, None, None] + g[None, None, :] * (hi - lo)[:, 1, None, None]
         pa, pb = np.broadcast_arrays(pa, pb)
-        v = np.stack([np.asarray(evaluate((aero.alpha1, aero.beta1), T[k], pa, pb))
+        v = np.stack([np.asarray(_evaluate((aero.alpha1, aero.beta1), T[k], pa, pb))
                       for k in range(T.shape[0])]).reshape(T.shape[0], lo.shape[0], -1)
         rng_w = v.max(-1) - v.min(-1)
         excess.append(np.sum(np.asarray(enc.hi - enc.lo) - rng_w))
