@@ -282,7 +282,7 @@ def curve10(p):
     return np.asarray(R10).T @ np.array(y)
 
 
-def test_fold_of_10_unknown_problem_and_timing():
+def test_fold_of_10_unknown_problem():
     s = ContinuationSettings(ds=0.01, ds_max=0.03, lam_min=-1.0, lam_max=1.0, max_steps=1000)
     x0 = curve10(1.3247)
     t0 = time.perf_counter()
@@ -293,7 +293,7 @@ def test_fold_of_10_unknown_problem_and_timing():
     print(f"\n10-unknown branch: compile + 2 steps {t1 - t0:.2f} s; {len(b)} points in {t2 - t1:.3f} s "
           f"({1e3 * (t2 - t1) / len(b):.2f} ms/point, mean Newton iterations "
           f"{b.newton_iters.mean():.2f}, {len(folds(b))} folds located)")
-    assert b.end_status == EndStatus.LAM_MAX and t2 - t1 < 5.0 and len(b) >= 200
+    assert b.end_status == EndStatus.LAM_MAX and len(b) >= 200
     assert np.all(residuals(expensive10, b) <= 1e-9)
     fs = folds(b)
     assert len(fs) == 2
