@@ -492,6 +492,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
     finally:
+        from eqscan.logs import close_logging
+        close_logging()
         for s, handler in previous.items():
             signal.signal(s, handler)
 

@@ -18,10 +18,7 @@ def setup_logging(level: str, log_file: str | Path | None = None) -> logging.Log
 
     Calling it again replaces the handlers it installed before (one run, one log file).
     """
-    logger = logging.getLogger("eqscan")
-    for h in [h for h in logger.handlers if getattr(h, "_eqscan", False)]:
-        logger.removeHandler(h)
-        h.close()
+    logger = close_logging()
     stream = logging.StreamHandler(sys.stderr)
     stream.setLevel(getattr(logging, level))
     stream.setFormatter(logging.Formatter("eqscan: %(levelname)s: %(message)s"))
@@ -37,4 +34,14 @@ def setup_logging(level: str, log_file: str | Path | None = None) -> logging.Log
         logger.addHandler(h)
     logger.setLevel(min(h.level for h in handlers))
     logger.propagate = False
+    return logger
+
+
+def close_logging() -> logging.Logger:
+    """Remove and close the handlers :func:`setup_logging` installed on the ``eqscan``
+    logger (the log file is released: an in-process run leaves no descriptor open)."""
+    logger = logging.getLogger("eqscan")
+    for h in [h for h in logger.handlers if getattr(h, "_eqscan", False)]:
+        logger.removeHandler(h)
+        h.close()
     return logger

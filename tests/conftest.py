@@ -1,5 +1,8 @@
 """Shared fixtures: the TP-1538 tables (read from ../shared or $EQSCAN_AERODATA) and fits."""
 
+import subprocess
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -67,3 +70,22 @@ def tiny_study(tmp_path_factory):
     from _distributed import TINY_STUDY
     config = build_config(StudyConfig, tomllib.loads(TINY_STUDY))
     return config, run_study(config, tmp_path_factory.mktemp("tiny_study") / "one.h5", quiet=True)
+
+
+@pytest.fixture
+def tmpfs():
+    """``mount(path, size)``: a tmpfs of ``size`` at ``path``, unmounted after the test;
+    the test is skipped, with the reason, where mounting is not permitted."""
+    mounted = []
+
+    def mount(path: Path, size: str) -> Path:
+        path.mkdir()
+        proc = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here ({proc.stderr.strip()})")
+        mounted.append(path)
+        return path
+    yield mount
+    for path in mounted:                        # fails (busy) if a file there is still open
+        subprocess.run(["umount", str(path)], check=True)

@@ -155,23 +155,16 @@ def test_a_failing_final_write_is_one_error_and_keeps_the_chunks(config, tmp_pat
     assert any((tmp_path / "out.h5.partial").rglob("chunk_*.h5"))
 
 
-def test_disk_filling_up_during_the_chunks_is_one_error(config, tmp_path, monkeypatch, capsys):
+def test_disk_filling_up_during_the_chunks_is_one_error(config, tmp_path, monkeypatch, capsys,
+                                                        tmpfs):
     """A tmpfs too small for the chunks (the free-space estimate is bypassed)."""
     import eqscan.study as study
-    mnt = tmp_path / "tiny"
-    mnt.mkdir()
-    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
-                          capture_output=True, text=True)
-    if proc.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here ({proc.stderr.strip()})")
-    try:
-        monkeypatch.setattr(study, "check_resources", lambda *a, **k: None)
-        assert _scan(config, mnt / "o.h5") == 2
-        err = capsys.readouterr().err
-        assert err.count("eqscan: error:") == 1 and "No space left" in err
-        assert not (mnt / "o.h5").exists() and not list(mnt.glob(".o.h5.tmp*"))
-    finally:
-        subprocess.run(["umount", str(mnt)], check=False)
+    mnt = tmpfs(tmp_path / "tiny", "256k")
+    monkeypatch.setattr(study, "check_resources", lambda *a, **k: None)
+    assert _scan(config, mnt / "o.h5") == 2
+    err = capsys.readouterr().err
+    assert err.count("eqscan: error:") == 1 and "No space left" in err
+    assert not (mnt / "o.h5").exists() and not list(mnt.glob(".o.h5.tmp*"))
 
 
 # ----------------------------------------------------------------------------- fuzz

@@ -269,25 +269,26 @@ def test_full_disk_is_refused_from_the_free_space(config, tmp_path, capsys, tmpf
     mnt = tmpfs(tmp_path / "small", "512k")
     _one_error(["scan", str(config), "-o", str(mnt / "o.h5"), "-q", *_sets()], capsys,
                ["GiB of disk", "are free"])
+    assert not _open_paths_under(mnt)           # the log file beside the result is closed
 
 
-@pytest.fixture
-def tmpfs():
-    """``mount(path, size)``: a tmpfs of ``size`` at ``path``, unmounted after the test;
-    the test is skipped, with the reason, where mounting is not permitted."""
-    mounted = []
+def _open_paths_under(path: Path) -> list[str]:
+    """The files below ``path`` that this process holds open (/proc/self/fd)."""
+    held = []
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith(str(path)):
+            held.append(target)
+    return held
 
-    def mount(path: Path, size: str) -> Path:
-        path.mkdir()
-        proc = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
-                              capture_output=True, text=True)
-        if proc.returncode != 0:
-            pytest.skip(f"cannot mount a tmpfs here ({proc.stderr.strip()})")
-        mounted.append(path)
-        return path
-    yield mount
-    for path in mounted:
-        subprocess.run(["umount", str(path)], check=False)
+
+def test_an_in_process_run_releases_its_log_file(config, tmp_path, capsys):
+    _one_error(["scan", str(config), "-o", str(tmp_path / "o.h5"), "-q", "--set",
+                "scan.grid.step_deg=0.25", "--max-memory-gib", "1e-6"], capsys, ["limit of"])
+    assert (tmp_path / "o.h5.log").exists() and not _open_paths_under(tmp_path)
 
 
 # ----------------------------------------------------------------------------- 5. bad input
