@@ -151,6 +151,13 @@ def compute_chunk(family: AtlasFamily, settings: AtlasSettings, work: tuple, i: 
     return track_group(_tracker(family, settings), data[i])
 
 
+def _stage(name: str, n_chunks: int, family: AtlasFamily, settings: AtlasSettings,
+           work: tuple) -> Stage:
+    """The stage of ``work`` whose chunks are :func:`compute_chunk`'s (here as on a worker)."""
+    return Stage(name, n_chunks, functools.partial(compute_chunk, family, settings, work),
+                 "chunks", work)
+
+
 @functools.lru_cache(maxsize=4)
 def _multistart_job(family: AtlasFamily, cases: tuple[int, ...]):
     return family.multistart(list(cases))
@@ -233,13 +240,6 @@ def _segment_residual(residual: Callable, blend: Callable) -> Callable:
     return f
 
 
-class _Final(NamedTuple):
-    """The part of a :class:`~eqscan.solve.batched.BatchResult` the tracking reads."""
-
-    x: np.ndarray
-    status: np.ndarray
-
-
 class _Tracker:
     """Tracks equilibria of neighbours into one case (the chunk computation)."""
 
@@ -260,9 +260,9 @@ class _Tracker:
             finals = []
             for j, x0 in requests:
                 sysj = self.family.system_at(j)
-                finals.append(solve_batch(sysj.residual, x0, sysj.args,
-                                          settings=self.family.solve, in_range=sysj.in_range,
-                                          x_scale=sysj.x_scale))
+                r = solve_batch(sysj.residual, x0, sysj.args, settings=self.family.solve,
+                                in_range=sysj.in_range, x_scale=sysj.x_scale)
+                finals.append((r.x, r.status))
         else:
             systems = [self.family.case_system(j) for j, _ in requests]
             case = np.concatenate([np.full(len(x0), s.case) for s, (_, x0) in
@@ -270,13 +270,12 @@ class _Tracker:
             r = systems[0].solve(np.concatenate([x0 for _, x0 in requests]), self.family.solve,
                                  case=case)
             cuts = np.cumsum([len(x0) for _, x0 in requests])[:-1]
-            finals = [_Final(x, st) for x, st in zip(np.split(r.x, cuts),
-                                                     np.split(r.status, cuts))]
+            finals = list(zip(np.split(r.x, cuts), np.split(r.status, cuts)))
         out = []
-        for (j, x0), r in zip(requests, finals):
+        for (j, x0), (x, status) in zip(requests, finals):
             sysj = self.family.system_at(j)
-            y = sysj.canonical(r.x)
-            out.append((y, (r.status == Status.CONVERGED)
+            y = sysj.canonical(x)
+            out.append((y, (status == Status.CONVERGED)
                         & (_wrapped_distance(sysj, y, x0) <= self.settings.jump_tol)))
         return out
 
@@ -479,13 +478,12 @@ def atlas_plan(family: AtlasFamily, axes: tuple[np.ndarray, ...], settings: Atla
     shape = tuple(len(a) for a in axes)
     n_cases = int(np.prod(shape)) if shape else 1
     state = _State(n_cases, family.system_at(0).x_scale.size)
-    tracker = _Tracker(family, settings)
     todo_ms = multistart_cases(shape, settings.multistart_stride)
     rounds = 0
     for p in range(settings.max_passes):
-        job = family.multistart(todo_ms)
-        blocks = yield Stage(f"atlas-ms{p}", job.n_blocks, job.compute_block, "chunks",
-                             ("multistart", tuple(todo_ms)))
+        job = _multistart_job(family, tuple(todo_ms))
+        blocks = yield _stage(f"atlas-ms{p}", job.n_blocks, family, settings,
+                              ("multistart", tuple(todo_ms)))
         _merge_multistart(family, state, todo_ms, job.finish(blocks))
         for r in range(settings.max_rounds):
             work = state.pending(shape)
@@ -496,9 +494,8 @@ def atlas_plan(family: AtlasFamily, axes: tuple[np.ndarray, ...], settings: Atla
             inputs = tuple(_target(state, j, w) for j, w in zip(targets, todos))
             g = settings.track_group
             groups = tuple(inputs[a:a + g] for a in range(0, len(inputs), g))
-            blocks = yield Stage(f"atlas-p{p}-r{r:03d}", len(groups),
-                                 lambda k, gs=groups: track_group(tracker, gs[k]), "chunks",
-                                 ("track", groups))
+            blocks = yield _stage(f"atlas-p{p}-r{r:03d}", len(groups), family, settings,
+                                  ("track", groups))
             _merge_round(family, state, targets, todos, blocks)
             rounds += 1
         todo_ms = sorted({j for _, _, j, o, _ in state.tracks if o == Outcome.UNRESOLVED}
