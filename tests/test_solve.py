@@ -11,6 +11,7 @@ import pytest
 from eqscan._settings import ConfigError
 from eqscan.solve import (FLAG_MEANINGS, FLAG_VALUES, STATUS_MEANINGS, BatchSettings, Status,
                           newton, solve_batch)
+from eqscan.solve.batched import thread_shares, share_bounds
 from eqscan.solve.newton import cho_solve_small, lu_solve_small, normal_equations
 
 N_DIM = 8
@@ -87,6 +88,29 @@ def test_batch_same_results_for_any_chunking_and_pool(separable_starts, separabl
     assert same_result(one, seven) and same_result(one, again)
     full = separable_result          # the same starts inside a larger batch
     assert np.array_equal(full.x[::3], one.x) and np.array_equal(full.status[::3], one.status)
+
+
+def test_batch_threads_give_the_same_bits_with_cases_and_progress(separable_starts):
+    """Pools driven from several host threads, each on a contiguous share: the same bits as
+    one pool, per-start case indices kept with their starts, progress summed over shares."""
+    starts = separable_starts[1][:1500]
+    mixes = (jnp.stack([jnp.asarray(MIX), jnp.asarray(MIX.T)]),)
+    case = np.arange(len(starts)) % 2
+    solve = lambda threads, **kw: solve_batch(
+        separable, starts, case_args=mixes, case=case,
+        settings=BatchSettings(tol=1e-12, pool_size=64, threads=threads), **kw)
+    calls = []
+    one, three = solve(1), solve(3, progress=lambda done, total: calls.append((done, total)))
+    assert same_result(one, three)
+    assert (one.status == Status.CONVERGED).sum() > 300
+    assert calls[-1] == (1500, 1500) and all(a[0] <= b[0] for a, b in zip(calls, calls[1:]))
+    odd = solve_batch(separable, starts[1::2], (jnp.asarray(MIX.T),),
+                      settings=BatchSettings(tol=1e-12, pool_size=64, threads=1))
+    assert np.array_equal(odd.x, three.x[1::2])        # case 1 is the transposed mix
+    # shares hold at least two pools' worth of starts; fewer starts run in one pool
+    assert len(thread_shares(starts, BatchSettings(pool_size=64, threads=3))) == 3
+    assert len(thread_shares(starts[:255], BatchSettings(pool_size=64, threads=3))) == 1
+    assert share_bounds(10, 3) == [(0, 3), (3, 7), (7, 10)]
 
 
 def test_batch_local_min_out_of_range_and_diverged():

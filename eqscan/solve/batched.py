@@ -12,6 +12,12 @@ evaluated in blocks of 32 lanes so that XLA compiles it for the same shapes. Res
 then bitwise the same whatever the pool size, ``iters_per_call`` or the chunking of the
 starts (tested; it rests on XLA compiling identical code for identical shapes).
 
+On the CPU one pool keeps about one core busy (XLA:CPU runs the pool's small kernels one
+after another), so an (N, n) array of starts is cut into ``threads`` contiguous shares,
+each solved by its own pool from its own host thread (the compiled step is shared; JAX
+releases the interpreter while it runs); by the property above the results are bitwise
+those of one pool.
+
 One *iteration* is one evaluation of ``f`` and its Jacobian at a trial point; rejected
 trials count. Methods:
 
@@ -26,7 +32,11 @@ trials count. Methods:
 from __future__ import annotations
 
 import dataclasses
+import functools
+import os
+import threading
 from collections.abc import Callable, Generator, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import jax
@@ -47,6 +57,7 @@ _ALPHA_MIN = 1e-12      # Newton: stalled below this step fraction
 _EVAL_BLOCK = 32        # lanes per evaluation of f; pool_size is a multiple, >= 2 blocks
 _QUEUE = 16              # starts queued on the device per call, in units of pool_size
 _MIN_CASES = 16         # case_args rows compiled at least (padded): small families share
+_MAX_THREADS = 4        # threads = 0 uses at most this many host threads
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +86,11 @@ class BatchSettings:
                              doc=f"lanes advanced together, a multiple of {_EVAL_BLOCK}")
     iters_per_call: int = setting(64, lo=1, hi=1_000_000,
                                   doc="most iterations per jitted call (host round trip)")
+    threads: int = setting(0, lo=0, hi=64,
+                           doc="host threads, each driving a pool on its share of an (N, n) "
+                               "array of starts (at least 2 pool_size starts a share); 0: one "
+                               f"per core on the CPU backend (at most {_MAX_THREADS}), else 1; "
+                               "the results are the same bits")
 
     def __post_init__(self):
         check_settings(self, "solve.")
@@ -346,10 +362,66 @@ def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
     (``total`` counts the starts read so far when the input does not say).
 
     Memory: the pool holds ``pool_size`` lanes of O(n^2) each; results take O(N n).
+    An (N, n) array is solved by ``settings.threads`` pools at once (module docstring).
     """
-    return _drive(pool_rounds(f, x0, args, settings=settings, in_range=in_range,
-                              x_scale=x_scale, progress=progress, case_args=case_args,
-                              case=case))
+    options = dict(settings=settings, in_range=in_range, x_scale=x_scale,
+                   case_args=case_args)
+    bounds = thread_shares(x0, settings)
+    if len(bounds) <= 1:
+        return _drive(pool_rounds(f, x0, args, **options, progress=progress, case=case))
+    x0, case = np.asarray(x0, dtype=float), None if case is None else np.asarray(case)
+    progress = _summed_progress(progress, len(bounds), x0.shape[0])
+
+    def share(j: int, lo: int, hi: int) -> BatchResult:
+        return _drive(pool_rounds(f, x0[lo:hi], args, **options, progress=progress(j),
+                                  case=None if case is None else case[lo:hi]))
+
+    with ThreadPoolExecutor(len(bounds), thread_name_prefix="eqscan-pool") as ex:
+        results = list(ex.map(share, range(len(bounds)), *zip(*bounds)))
+    return BatchResult(*(np.concatenate([getattr(r, name) for r in results])
+                         for name in ("x", "status", "iterations", "residual_norm")))
+
+
+def share_bounds(n_starts: int, n_shares: int) -> list[tuple[int, int]]:
+    """Contiguous ``(lo, hi)`` ranges covering ``0..n_starts`` in ``n_shares`` near-equal
+    parts (the first ``n_starts % n_shares`` one longer); empty parts are dropped."""
+    edges = np.linspace(0, n_starts, n_shares + 1).round().astype(int)
+    return [(int(lo), int(hi)) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
+
+
+def host_threads(settings: BatchSettings) -> int:
+    """``settings.threads``, with 0 resolved: the usable cores (at most :data:`_MAX_THREADS`)
+    on the CPU backend, 1 on an accelerator (its pool fills the device)."""
+    if settings.threads:
+        return settings.threads
+    if jax.default_backend() != "cpu":
+        return 1
+    return max(1, min(len(os.sched_getaffinity(0)), _MAX_THREADS))
+
+
+def thread_shares(x0, settings: BatchSettings) -> list[tuple[int, int]]:
+    """The shares of an (N, n) array for :func:`host_threads` pools, each of at least two
+    pools' worth of starts; one share for fewer starts or lazily read chunks."""
+    if not isinstance(x0, (np.ndarray, jax.Array)) or np.ndim(x0) != 2:
+        return [(0, -1)]
+    k = min(host_threads(settings), np.shape(x0)[0] // (2 * settings.pool_size))
+    return share_bounds(np.shape(x0)[0], max(k, 1))
+
+
+def _summed_progress(progress, n_shares: int, total: int):
+    """Per share j, a ``progress(done, total)`` callback reporting the sum over shares to
+    ``progress`` (serialised: the shares call it from their threads); None if none."""
+    if progress is None:
+        return lambda j: None
+    done, lock = [0] * n_shares, threading.Lock()
+
+    def of(j: int):
+        def report(d: int, _total: int) -> None:
+            with lock:
+                done[j] = d
+                progress(sum(done), total)
+        return report
+    return of
 
 
 def _drive(rounds: Generator[tuple, _Pool, BatchResult]) -> BatchResult:
@@ -381,9 +453,7 @@ def pool_rounds(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
         np.asarray(x_scale, dtype=float), (n,)).copy()
     case_args, case_of = _case_table(case_args, case, feed.total)
     row0 = jax.tree.map(lambda a: a[0], case_args)
-    out_shape = jax.eval_shape(lambda x: f(x, *args, *row0),
-                               jax.ShapeDtypeStruct((n,), float)).shape
-    check_square(out_shape, n, "solve_batch")
+    check_square(_output_shape(f, n, *_abstract((args, row0))), n, "solve_batch")
     st, tl = _Static(f, in_range, s.method), _Tols.of(s)
     c = s.pool_size
     lanes, owner = _empty_lanes(c, n, s.method), jnp.full(c, -1, jnp.int64)
@@ -410,6 +480,21 @@ def pool_rounds(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
         if progress is not None and n_out:
             progress(done, feed.total if feed.total is not None else feed.read)
     return out.result(feed.read)
+
+
+def _abstract(tree) -> tuple:
+    """(treedef, leaf shapes and dtypes) of ``tree``: what tracing ``f`` depends on."""
+    leaves, treedef = jax.tree.flatten(tree)
+    return treedef, tuple(jax.ShapeDtypeStruct(np.shape(a), jnp.result_type(a)) for a in leaves)
+
+
+@functools.lru_cache(maxsize=64)
+def _output_shape(f: Callable, n: int, treedef, leaves: tuple) -> tuple:
+    """Shape of ``f(x, *args, *row)`` for x (n,) and the abstract ``(args, row)``: traced
+    once per residual and argument structure (a trace of the F-16 model takes ~0.1 s)."""
+    args, row = jax.tree.unflatten(treedef, leaves)
+    return jax.eval_shape(lambda x, a, r: f(x, *a, *r), jax.ShapeDtypeStruct((n,), float),
+                          args, row).shape
 
 
 def _case_table(case_args: tuple, case, total: int | None):

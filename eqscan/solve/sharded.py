@@ -22,14 +22,7 @@ import numpy as np
 
 from eqscan._devices import SAME_PROGRAM, assemble, device_mesh, on_mesh, pieces, replicate
 from eqscan.solve.batched import (POOL_ARGS, BatchResult, BatchSettings, _advance_impl,
-                                  pool_rounds, solve_batch)
-
-
-def share_bounds(n_starts: int, n_shares: int) -> list[tuple[int, int]]:
-    """Contiguous ``(lo, hi)`` ranges covering ``0..n_starts`` in ``n_shares`` near-equal
-    parts (the first ``n_starts % n_shares`` one longer); empty parts are dropped."""
-    edges = np.linspace(0, n_starts, n_shares + 1).round().astype(int)
-    return [(int(lo), int(hi)) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
+                                  pool_rounds, share_bounds, solve_batch)
 
 
 def solve_batch_on_devices(f: Callable, x0, args=(), *, devices: Sequence,
