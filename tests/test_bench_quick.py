@@ -88,6 +88,10 @@ def test_solve_sections_and_targets(quick_results):
     assert all(0.0 <= r["converged_fraction"] <= 1.0 for r in ran)
     assert _positive(ms["compile_s"]) and _positive(ms["scipy_least_squares"]["per_start_s"])
     assert _positive(ms["speedup_per_start_vs_scipy"])
+    h = ms["host_threads"]            # the largest size again, one pool from one thread
+    assert h["n_starts"] == ran[-1]["n_starts"] and h["threads"] >= 1
+    assert h["unique_equilibria"] == 4 and h["same_equilibria"] and h["same_per_start"]
+    assert _positive(h["one_thread_solves_per_s"]) and _positive(h["speedup"])
     cont = quick_results["continuation"]
     assert cont["n_points"] > 2 and _positive(cont["points_per_s"])
     assert _positive(cont["scipy_root"]["per_point_s"])

@@ -22,7 +22,7 @@ import numpy as np
 TARGETS = {"scan_points_per_s": 1e7, "multistart_speedup_per_start": 1000.0,
            "multistart_63k_s": 30.0, "branch_s": 5.0, "scan_points_per_s_round2": 4e7,
            "speedup_vs_optimistix": 3.0, "gpu_scan_points_per_s": 1e9,
-           "gpu_multistart_solves_per_s": 1e6}
+           "gpu_multistart_solves_per_s": 1e6, "multistart_solves_per_s": 1e4}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -188,6 +188,13 @@ def _targets(res: dict) -> list[dict]:
         add("multistart >= 1000x faster per start than the SciPy least_squares loop",
             m["speedup_per_start_vs_scipy"], TARGETS["multistart_speedup_per_start"],
             m["speedup_per_start_vs_scipy"] >= TARGETS["multistart_speedup_per_start"], "x")
+        h = m.get("host_threads")
+        if h and not h["quick"]:
+            add(f"multistart >= 1e4 solves/s at {h['n_starts']:,} starts, the same unique "
+                f"equilibria as one pool ({h['unique_equilibria']})", h["solves_per_s"],
+                TARGETS["multistart_solves_per_s"],
+                h["solves_per_s"] >= TARGETS["multistart_solves_per_s"] and h["same_equilibria"],
+                "solves/s")
         g = m.get("default_grid")
         add("multistart: 6.3e4 starts <= 30 s", g["solve_s"] if g else None,
             TARGETS["multistart_63k_s"], g is not None and g["solve_s"] <= TARGETS["multistart_63k_s"], "s")
@@ -279,6 +286,12 @@ def table(res: dict) -> str:
                          f"{_fmt(r['solves_per_s'])} ({r['converged_fraction']:.0%} conv.) | "
                          f"SciPy least_squares {_fmt(sp['solves_per_s'])}/s (extrap.) | "
                          f"{_fmt(sp['per_start_s'] / r['per_start_s'])}× |")
+        h = m.get("host_threads")
+        if h:
+            lines.append(f"| multistart, {h['threads']} host threads against one | {h['n_starts']:,} starts | "
+                         f"{_fmt(h['solves_per_s'])}/s | one thread {_fmt(h['one_thread_solves_per_s'])}/s | "
+                         f"{_fmt(h['speedup'])}× (equilibria {h['unique_equilibria']}, same: "
+                         f"{h['same_equilibria']}; per start same bits: {h['same_per_start']}) |")
         g = m.get("default_grid")
         if g:
             lines.append(f"| multistart default grid | {g['n_starts']:,} starts | {g['solve_s']:.1f} s "

@@ -20,6 +20,7 @@ entry points (``solve_starts``, ``continue_branch``) so that the smoke test runs
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -32,7 +33,7 @@ from eqscan.bench.timing import repeat
 from eqscan.multistart import equilibrium as meq
 from eqscan.multistart import run as ms
 from eqscan.multistart.starts import MultistartGrid, sobol_starts
-from eqscan.solve.batched import BatchSettings
+from eqscan.solve.batched import BatchSettings, thread_shares
 from eqscan.solve.status import Status
 
 GROUPS = ("A", "mu", "Ix", "Iy", "Iz", "Ixz", "h", "k2", "k5", "x_cg")
@@ -48,6 +49,31 @@ def _ms_row(n: int, out: dict, wall: float) -> dict:
     return {"n_starts": n, "solve_s": wall, "solves_per_s": n / wall,
             "per_start_s": wall / n, "converged_fraction": float(np.mean(st == Status.CONVERGED)),
             "median_iterations": float(np.median(out["iterations"]))}
+
+
+def _thread_check(system, starts_of, settings, rows, quick: bool, log) -> dict | None:
+    """10⁵ starts (the target's size; else the largest size that ran), solved again with the
+    default threads and by one pool from one host thread, back to back: both rates, and
+    the unique equilibria of both (``classify``), which must be the same states."""
+    ran = [r["n_starts"] for r in rows if not r.get("skipped")]
+    if not ran:
+        return None
+    n = 100_000 if 100_000 in ran else ran[-1]
+    one = dataclasses.replace(settings, solve=dataclasses.replace(settings.solve, threads=1))
+    starts = starts_of(n)
+    log(f"multistart: {n} starts, one host thread ...")
+    out = {k: ms.solve_starts(system, starts, s) for k, s in (("default", settings),
+                                                                ("one_thread", one))}
+    eq = {k: ms.classify(system, o, settings)["x"] for k, o in out.items()}
+    same = (eq["default"].shape == eq["one_thread"].shape
+            and bool(np.all(eq["default"] == eq["one_thread"])))
+    rates = {k: n / o["solve_s"] for k, o in out.items()}
+    return {"n_starts": n, "threads": len(thread_shares(starts, settings.solve)), "quick": quick,
+            "solves_per_s": rates["default"], "one_thread_solves_per_s": rates["one_thread"],
+            "speedup": rates["default"] / rates["one_thread"],
+            "unique_equilibria": int(eq["default"].shape[0]), "same_equilibria": same,
+            "same_per_start": bool(all(np.array_equal(out["default"][k], out["one_thread"][k])
+                                       for k in ("x", "status", "iterations")))}
 
 
 def _scipy_ls(fun, x0s, x_scale, tol) -> dict:
@@ -72,7 +98,8 @@ def _aircraft_problem(aero, aircraft, tables, pool_size: int | None = None):
         settings = ms.MultistartSettings(solve=BatchSettings(pool_size=pool_size),
                                          chunk_size=max(16384, 4 * pool_size))
     system = ms.aircraft_system(aero, aircraft, (0.0, 0.0, 0.0), settings)
-    pb = system.args[0]
+    pb = meq.case_params(aircraft, (0.0, 0.0, 0.0), settings.thrust_fraction,
+                         settings.reference_speed_mps)        # the system's one case
     Pd, C_T = _groups(pb.P), float(pb.C_T)
     weights = np.asarray(meq.row_weights(pb.P))
     model = ScipyPointModel(tables, (0.0, 0.0, 0.0), aero.lef_blend_deg)
@@ -129,6 +156,7 @@ def bench_multistart(aero, aircraft, tables, *, quick: bool, budget_s: float, lo
         row.update(min_s=t["min_s"], median_s=t["median_s"], repeats=t["repeats"])
         rows.append(row)
         last_rate = row["solves_per_s"]
+    threads = _thread_check(system, starts_of, settings, rows, quick, log)
     grid = None
     if grid_n:
         g = ms.MultistartSettings(grid=MultistartGrid(), omega_sense="positive")
@@ -143,6 +171,7 @@ def bench_multistart(aero, aircraft, tables, *, quick: bool, budget_s: float, lo
     ran = [r for r in rows if not r.get("skipped")]
     best = max(ran, key=lambda r: r["solves_per_s"])
     return {"problem": problem, "compile_s": compile_s, "sizes": rows, "default_grid": grid,
+            "host_threads": threads,
             "scipy_least_squares": sp,
             "speedup_per_start_vs_scipy": sp["per_start_s"] / best["per_start_s"],
             "speedup_at": best["n_starts"]}
