@@ -12,6 +12,18 @@ from eqscan.model.aircraft import Aircraft
 from eqscan.model.tables import load_tables
 
 
+#: Test files that trace the same F-16 kernels: one pytest-xdist worker runs them both, so
+#: the second reuses what the first traced in that process (each other file is a group of
+#: its own: ``--dist loadgroup`` then distributes whole files, as ``--dist loadfile``).
+SAME_WORKER = {"test_continuation_parameters": "test_continuation_equilibrium"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        stem = item.path.stem
+        item.add_marker(pytest.mark.xdist_group(SAME_WORKER.get(stem, stem)))
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _compilation_cache(tmp_path_factory):
     """Identical computations compiled by different tests share one XLA compilation; under
