@@ -279,3 +279,19 @@ def test_settings_are_validated():
     with pytest.raises(ConfigError, match="omega_sense"):
         MultistartSettings(omega_sense="left")
     assert MultistartSettings().n_starts >= 63_000
+
+
+def test_a_systems_own_case_arguments_give_its_residual(aero, aircraft):
+    """``residual(X, *system.case_residual_args)`` is the system's own case (controls,
+    thrust) of the family's shared residual: what callers outside the pool (the baselines)
+    evaluate."""
+    settings = MultistartSettings(thrust_fraction=0.3)
+    systems = [aircraft_system(aero, aircraft, u, settings) for u in ((1.0, -2.0, 3.0),
+                                                                      (0.0, 5.0, 0.0))]
+    X = jnp.asarray([1.1, 0.6, 0.1, 0.02, 0.01, 0.03, 0.2, -0.4])
+    for s, u in zip(systems, ((1.0, -2.0, 3.0), (0.0, 5.0, 0.0))):
+        pb = eq.make_problem(aero, aircraft, u, 0.3, settings.reference_speed_mps)
+        np.testing.assert_allclose(s.residual(X, *s.case_residual_args), eq.residual(X, pb),
+                                   rtol=1e-14, atol=1e-14)
+    assert not np.allclose(systems[0].residual(X, *systems[0].case_residual_args),
+                           systems[1].residual(X, *systems[1].case_residual_args))

@@ -65,8 +65,8 @@ def scipy_loop(system: ms.System, x0s, tol, jac: bool) -> dict:
 
 def exact_jacobian_fns(system: ms.System):
     """(fun, jac) for SciPy: the JAX residual and its jacfwd, jitted, on host vectors."""
-    f = jax.jit(lambda x: system.residual(x, *system.args))
-    J = jax.jit(jax.jacfwd(lambda x: system.residual(x, *system.args)))
+    f = jax.jit(lambda x: system.residual(x, *system.case_residual_args))
+    J = jax.jit(jax.jacfwd(lambda x: system.residual(x, *system.case_residual_args)))
     return (lambda x: np.asarray(f(jnp.asarray(x)))), (lambda x: np.asarray(J(jnp.asarray(x))))
 
 
@@ -90,12 +90,14 @@ def optimistix_solver(system: ms.System, method: str, tol: float, max_steps: int
     def one(z0):
         if method == "lm":
             sol = optx.least_squares(f, optx.LevenbergMarquardt(rtol=1e-12, atol=1e-14), z0,
-                                     system.args, max_steps=max_steps, throw=False)
+                                     system.case_residual_args, max_steps=max_steps,
+                                     throw=False)
         else:
-            sol = optx.root_find(f, optx.Newton(rtol=1e-12, atol=1e-14), z0, system.args,
+            sol = optx.root_find(f, optx.Newton(rtol=1e-12, atol=1e-14), z0,
+                                 system.case_residual_args,
                                  max_steps=max_steps, throw=False)
         x = sol.value * scale
-        return x, jnp.max(jnp.abs(system.residual(x, *system.args)))
+        return x, jnp.max(jnp.abs(system.residual(x, *system.case_residual_args)))
     return jax.jit(jax.vmap(one))
 
 

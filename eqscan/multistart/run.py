@@ -124,6 +124,12 @@ class System:
     case_args: tuple = ()
     case: int = 0
 
+    @property
+    def case_residual_args(self) -> tuple:
+        """The arguments after X of ``residual`` for this system's own case:
+        ``residual(X, *system.case_residual_args)`` is its f(X)."""
+        return (*self.args, *jax.tree.map(lambda a: a[self.case], self.case_args))
+
     def solve(self, x0, settings: BatchSettings, case=None, devices=()):
         """:func:`solve_batch` from unknowns ``x0`` (N, n); ``case`` (N,) defaults to this
         system's case for every start; split over ``devices`` when several are given
