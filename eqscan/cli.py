@@ -24,6 +24,7 @@ from eqscan.io.result_check import ResultFileError, check_result_file, reading
 from eqscan.io.signals import Terminated, clear_signals, raise_terminated
 from eqscan.limits import GIB, Limits, ResourceError
 from eqscan.model.tables import TableError, read_text_limited
+from eqscan.solve.batched import env_threads
 
 
 def _load(args) -> tuple[StudyConfig, dict, str]:
@@ -38,6 +39,7 @@ def _load(args) -> tuple[StudyConfig, dict, str]:
     if args.aerodata:
         overrides.append(f"aero.data_dir={_toml_value(args.aerodata)}")
     config = build_config(StudyConfig, tree, origin=str(path), overrides=overrides)
+    env_threads()                  # a bad $EQSCAN_SOLVE_THREADS fails here, not mid-run
     return config, apply_overrides(tree, overrides), str(path)
 
 

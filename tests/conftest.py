@@ -1,5 +1,6 @@
 """Shared fixtures: the TP-1538 tables (read from ../shared or $EQSCAN_AERODATA) and fits."""
 
+import os
 import subprocess
 from pathlib import Path
 
@@ -18,6 +19,19 @@ from eqscan.model.tables import load_tables
 SAME_WORKER = {"test_continuation_parameters": "test_continuation_equilibrium"}
 
 
+def _share_the_cores_between_workers() -> None:
+    """Under pytest-xdist each worker's lane pools get its share of the cores
+    ($EQSCAN_SOLVE_THREADS, inherited by CLI subprocesses): two workers each running one
+    pool per core would run twice as many busy threads as there are cores."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if workers > 1:
+        share = max(1, len(os.sched_getaffinity(0)) // workers)
+        os.environ.setdefault("EQSCAN_SOLVE_THREADS", str(share))
+
+
+_share_the_cores_between_workers()
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         stem = item.path.stem
@@ -30,7 +44,6 @@ def _compilation_cache(tmp_path_factory):
     pytest-xdist the workers share one cache, so a kernel compiled by one worker is loaded
     by the other (an entry read while the other worker is still writing it fails JAX's
     check and is compiled again, with a warning)."""
-    import os
     if os.environ.get("PYTEST_XDIST_WORKER"):     # basetemp/popen-gwN: share the parent
         path = tmp_path_factory.getbasetemp().parent / "jax_cache"
         path.mkdir(exist_ok=True)

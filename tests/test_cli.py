@@ -47,6 +47,15 @@ def test_bad_set_and_sweep(config, tmp_path, capsys):
     assert code == 2 and "aircraft.x_cg" in err
 
 
+@pytest.mark.parametrize("value", ["two", "0", "-1", "65"])
+def test_bad_solve_threads_variable_is_one_clear_error(config, tmp_path, capsys, monkeypatch,
+                                                       value):
+    monkeypatch.setenv("EQSCAN_SOLVE_THREADS", value)
+    code, err = _run(["scan", str(config), "-o", str(tmp_path / "o.h5"), "-q"], capsys)
+    assert code == 2 and f"$EQSCAN_SOLVE_THREADS = '{value}'" in err and "[1, 64]" in err
+    assert not (tmp_path / "o.h5").exists()
+
+
 def test_bad_table_directory(config, tmp_path, capsys):
     code, err = _run(["scan", str(config), "-o", str(tmp_path / "o.h5"), "-q",
                       "--aerodata", str(tmp_path / "no_tables")], capsys)

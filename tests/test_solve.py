@@ -1,6 +1,7 @@
 """Generic solvers on manufactured problems with known roots (eqscan.solve)."""
 
 import itertools
+import os
 
 import eqscan  # noqa: F401  (float64)
 import jax
@@ -11,7 +12,7 @@ import pytest
 from eqscan._settings import ConfigError
 from eqscan.solve import (FLAG_MEANINGS, FLAG_VALUES, STATUS_MEANINGS, BatchSettings, Status,
                           newton, solve_batch)
-from eqscan.solve.batched import thread_shares, share_bounds
+from eqscan.solve.batched import THREADS_ENV, host_threads, share_bounds, thread_shares
 from eqscan.solve.newton import cho_solve_small, lu_solve_small, normal_equations
 
 N_DIM = 8
@@ -111,6 +112,19 @@ def test_batch_threads_give_the_same_bits_with_cases_and_progress(separable_star
     assert len(thread_shares(starts, BatchSettings(pool_size=64, threads=3))) == 3
     assert len(thread_shares(starts[:255], BatchSettings(pool_size=64, threads=3))) == 1
     assert share_bounds(10, 3) == [(0, 3), (3, 7), (7, 10)]
+
+
+def test_threads_zero_takes_the_environment_else_the_cores(monkeypatch):
+    """threads = 0 resolves to $EQSCAN_SOLVE_THREADS when set (a process sharing its
+    cores), else to the usable cores, at most 4; an explicit count wins over both."""
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    cores = len(os.sched_getaffinity(0))
+    assert host_threads(BatchSettings()) == max(1, min(cores, 4))
+    monkeypatch.setenv(THREADS_ENV, "3")
+    assert host_threads(BatchSettings()) == 3 and host_threads(BatchSettings(threads=2)) == 2
+    monkeypatch.setenv(THREADS_ENV, "3.5")
+    with pytest.raises(ConfigError, match=r"\$EQSCAN_SOLVE_THREADS = '3.5'"):
+        host_threads(BatchSettings())
 
 
 def test_batch_local_min_out_of_range_and_diverged():

@@ -9,7 +9,8 @@
   call, one per device, each by the one-device programs (:mod:`eqscan._devices`), so it
   gives the same bits; a multistart chunk is split over the devices inside its unit.
 * :class:`RayExecutor`: each unit one Ray task (declared ``num_cpus``/``num_gpus``,
-  retried ``max_retries`` times when its worker dies). ``compute`` is pickled once into
+  retried ``max_retries`` times when its worker dies; its lane pools use ``num_cpus``
+  host threads, :mod:`eqscan.solve.batched`). ``compute`` is pickled once into
   the object store and rebuilds its job on the worker (:mod:`eqscan.units`, cached per
   worker process). The worker returns the unit's arrays with their SHA-256
   (:func:`~eqscan.io.checkpoint.chunk_checksum`); the driver recomputes it before saving
@@ -32,6 +33,7 @@ from typing import Any
 
 from eqscan._settings import ConfigError
 from eqscan.io.checkpoint import CheckpointError, _to_numpy, chunk_checksum
+from eqscan.solve.batched import THREADS_ENV
 
 RAY_MIN_VERSION = "2.61"           # the Ray this executor is tested with (pyproject: ray extra)
 _SHARE_RE = re.compile(r"^\s*(\d+)\s*/\s*(\d+)\s*$")
@@ -50,8 +52,11 @@ class LocalExecutor:
             yield from zip(ids, compute.group(ids) if width > 1 else [compute(ids[0])])
 
 
-def _ray_unit(compute, i: int, stage: str, fingerprint: str):
-    """On a Ray worker: unit ``i`` as numpy arrays, and their checksum for the driver."""
+def _ray_unit(compute, i: int, stage: str, fingerprint: str, threads: int):
+    """On a Ray worker: unit ``i`` as numpy arrays, and their checksum for the driver.
+    The worker's lane pools use ``threads`` host threads (its declared CPUs), unless its
+    environment sets ``$EQSCAN_SOLVE_THREADS`` itself."""
+    os.environ.setdefault(THREADS_ENV, str(threads))
     data = _to_numpy(compute(i))
     return data, chunk_checksum(stage, i, fingerprint, data)
 
@@ -109,11 +114,12 @@ class RayExecutor:
             num_cpus=self.num_cpus, num_gpus=self.num_gpus, max_retries=self.max_retries,
             name=f"eqscan-{stage}")
         ref, queue, pending, resent = ray.put(compute), list(todo), {}, set()
+        threads = max(1, int(self.num_cpus))
         limit = self._limit(ray)
         while queue or pending:
             while queue and len(pending) < limit:
                 i = queue.pop(0)
-                pending[task.remote(ref, i, stage, fingerprint)] = i
+                pending[task.remote(ref, i, stage, fingerprint, threads)] = i
             ready, _ = ray.wait(list(pending), num_returns=1)
             i = pending.pop(ready[0])
             data, sha = self._get(ray, ready[0], stage, i)

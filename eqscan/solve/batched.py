@@ -16,7 +16,9 @@ On the CPU one pool keeps about one core busy (XLA:CPU runs the pool's small ker
 after another), so an (N, n) array of starts is cut into ``threads`` contiguous shares,
 each solved by its own pool from its own host thread (the compiled step is shared; JAX
 releases the interpreter while it runs); by the property above the results are bitwise
-those of one pool.
+those of one pool. A process that shares its cores (a pytest-xdist worker, a Ray task of
+``num_cpus`` cores) sets ``$EQSCAN_SOLVE_THREADS`` to its share, so that the threads do not
+outnumber the cores.
 
 One *iteration* is one evaluation of ``f`` and its Jacobian at a trial point; rejected
 trials count. Methods:
@@ -58,6 +60,7 @@ _EVAL_BLOCK = 32        # lanes per evaluation of f; pool_size is a multiple, >=
 _QUEUE = 16              # starts queued on the device per call, in units of pool_size
 _MIN_CASES = 16         # case_args rows compiled at least (padded): small families share
 _MAX_THREADS = 4        # threads = 0 uses at most this many host threads
+THREADS_ENV = "EQSCAN_SOLVE_THREADS"   # threads = 0: this process's count, if set
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,8 +91,9 @@ class BatchSettings:
                                   doc="most iterations per jitted call (host round trip)")
     threads: int = setting(0, lo=0, hi=64,
                            doc="host threads, each driving a pool on its share of an (N, n) "
-                               "array of starts (at least 2 pool_size starts a share); 0: one "
-                               f"per core on the CPU backend (at most {_MAX_THREADS}), else 1; "
+                               "array of starts (at least 2 pool_size starts a share); 0: "
+                               f"1 on an accelerator, else ${THREADS_ENV} if set, else one "
+                               f"per core (at most {_MAX_THREADS}); "
                                "the results are the same bits")
 
     def __post_init__(self):
@@ -389,14 +393,27 @@ def share_bounds(n_starts: int, n_shares: int) -> list[tuple[int, int]]:
     return [(int(lo), int(hi)) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
 
 
+def env_threads() -> int | None:
+    """``$EQSCAN_SOLVE_THREADS`` as a count in [1, 64], None if unset; a
+    :class:`ConfigError` naming it for any other value."""
+    env = os.environ.get(THREADS_ENV, "")
+    if not env:
+        return None
+    if not env.isdigit() or not 1 <= int(env) <= 64:
+        raise ConfigError(f"${THREADS_ENV} = {env!r}: expected an integer in [1, 64]")
+    return int(env)
+
+
 def host_threads(settings: BatchSettings) -> int:
-    """``settings.threads``, with 0 resolved: the usable cores (at most :data:`_MAX_THREADS`)
-    on the CPU backend, 1 on an accelerator (its pool fills the device)."""
+    """``settings.threads``, with 0 resolved: 1 on an accelerator (its pool fills the
+    device); on the CPU backend :func:`env_threads` if set (a process that shares the
+    cores with others: a test worker, a Ray task), else the usable cores (at most
+    :data:`_MAX_THREADS`)."""
     if settings.threads:
         return settings.threads
     if jax.default_backend() != "cpu":
         return 1
-    return max(1, min(len(os.sched_getaffinity(0)), _MAX_THREADS))
+    return env_threads() or max(1, min(len(os.sched_getaffinity(0)), _MAX_THREADS))
 
 
 def thread_shares(x0, settings: BatchSettings) -> list[tuple[int, int]]:
