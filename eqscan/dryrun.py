@@ -54,7 +54,7 @@ def plan(configs: list[StudyConfig], stages: tuple[str, ...]) -> dict:
     if "scan" in stages:
         g = configs[0].scan.grid
         a, b = g.axes_deg()
-        out["scan_blocks"] = len(configs) * len(list(iter_blocks(a.size, g.chunk_rows)))
+        out["scan_blocks"] = len(configs) * len(list(iter_blocks(a.size, g.block_rows())))
         out["scan_points"] = cases * a.size * b.size
         out["estimate_s"]["scan"] = (rates["scan_compile_s"]
                                      + out["scan_points"] / rates["scan_points_per_s"])

@@ -5,7 +5,7 @@ control vector: σ_q, σ_r, p̂, q̂, r̂ for both roots in float64, 2 uint8 fla
 90 B) held in memory about four times over (the blocks, their concatenation over α, the
 stack over cases, the file's image, see :func:`eqscan.io.hdf5.atomic_h5`) and written
 twice on disk (the checkpoint store, then the result
-file), plus one block's working set (≈ 600 B a point of ``chunk_rows + 1`` rows); the
+file), plus one block's working set (≈ 600 B a point of its ``block_rows() + 1`` rows); the
 multistart's per-start results (≈ 140 B a start, see :mod:`eqscan.multistart.run`) in
 memory and on disk. :func:`check_resources` refuses a study whose estimate exceeds the
 limits (default: half the physical memory, and the free space of the output's file
@@ -72,7 +72,7 @@ def estimate(configs: list, stages: tuple[str, ...]) -> Estimate:
             k = _n_controls(c.controls)
             if c.scan.store_fields:
                 fields += float(na) * nb * k * FIELD_BYTES_PER_POINT
-            block = max(block, float(min(c.scan.grid.chunk_rows, na) + 1) * nb * k
+            block = max(block, float(c.scan.grid.block_rows() + 1) * nb * k
                         * BLOCK_BYTES_PER_POINT)
         memory += 4 * fields + block
         disk += 2 * fields

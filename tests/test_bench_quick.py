@@ -100,7 +100,7 @@ def test_solve_sections_and_targets(quick_results):
     names = [t["name"] for t in quick_results["targets"]]
     assert len(names) == 9 and all(t["quick_mode"] for t in quick_results["targets"])
     lim = quick_results["limits"]
-    assert _positive(lim["roofline_points_per_s_one_core"])
+    assert _positive(lim["roofline_points_per_s"])
     assert lim["binding_term"] in lim["elementwise_roofline_s_per_point"]
 
 

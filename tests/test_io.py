@@ -243,6 +243,17 @@ def test_resume_with_other_config_is_refused(tmp_path):
     assert calls == [0, 1]
 
 
+def test_resume_of_an_earlier_chunk_layout_is_refused(tmp_path, monkeypatch):
+    """A checkpoint whose chunks an earlier eqscan laid out otherwise (checkpoint.LAYOUT)
+    is refused on resume, though its configuration is the same."""
+    import eqscan.io.checkpoint as checkpoint
+    with monkeypatch.context() as m:
+        m.setattr(checkpoint, "LAYOUT", checkpoint.LAYOUT - 1)
+        run_chunks("scan", 2, _compute, ChunkStore(tmp_path / "ck", {"a": 1}), False)
+    with pytest.raises(CheckpointError, match="chunk layout.*without --resume"):
+        run_chunks("scan", 2, _compute, ChunkStore(tmp_path / "ck", {"a": 1}), True)
+
+
 def test_half_written_or_corrupt_chunk_is_recomputed(tmp_path):
     store = ChunkStore(tmp_path / "ck", "cfg")
     run_chunks("scan", 3, _compute, store, False)

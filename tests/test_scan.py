@@ -11,8 +11,9 @@ import pytest
 
 from eqscan.model import eom, eom_si
 from eqscan.scan.driver import ScanSettings, scan
-from eqscan.scan.grid import (FLAG_COS_ALPHA, FLAG_OUT_OF_TABLE, UNUSABLE, GridSettings,
-                              block_fields, crossing_cells)
+from eqscan.scan.grid import (BLOCK_POINTS, FLAG_COS_ALPHA, FLAG_OUT_OF_TABLE, UNUSABLE,
+                              GridSettings, block_fields, block_rows, crossing_cells,
+                              evaluate_blocks, iter_blocks, make_block_fn)
 from eqscan.scan.reduced import reduced_at_points
 from eqscan.solve.newton import newton
 from eqscan.solve.status import Status
@@ -131,6 +132,43 @@ def test_default_scan_matches_window_scan(default_scan, aero, aircraft):
     a, b = np.rad2deg(big[:, 0]), np.rad2deg(big[:, 1])
     inside = big[(a >= 28) & (a <= 42) & (b >= -20) & (b <= 16)]
     np.testing.assert_allclose(small, inside, atol=1e-9)
+
+
+@pytest.mark.parametrize("n_alpha, n_beta, cap", [(1101, 601, 0), (1101, 601, 128), (2, 5, 0),
+                                                   (4283, 2335, 0), (57, 145, 7), (9, 3, 100)])
+def test_blocks_are_near_equal_and_cover_every_cell_row_once(n_alpha, n_beta, cap):
+    rows = block_rows(n_alpha, n_beta, cap)
+    blocks = list(iter_blocks(n_alpha, rows))
+    sizes = [b - a for a, b in blocks]
+    assert blocks[0][0] == 0 and blocks[-1][1] == n_alpha - 1
+    assert all(b0[1] == b1[0] for b0, b1 in zip(blocks, blocks[1:]))      # no gap, no overlap
+    assert set(sizes[:-1]) <= {rows} and sizes[-1] <= rows
+    assert len(blocks) * rows - (n_alpha - 1) < len(blocks)   # padding: < 1 row a block
+    assert rows <= cap if cap else (rows + 1) * n_beta <= BLOCK_POINTS or rows == 1
+    fewest = -(-(n_alpha - 1) // (cap or max(1, BLOCK_POINTS // n_beta - 1)))
+    assert len(blocks) == fewest                       # no more blocks than the cap needs
+
+
+def test_any_blocking_gives_the_same_flags_cells_and_fields(aero, aircraft):
+    """Blocks of 10 (the last of 6) or all 56 cell rows: the same flags and crossing cells, fields equal
+    to rounding (the table product's summation order depends on the block's shape)."""
+    g = GridSettings(step_deg=0.25, **WINDOW)
+    a, b = g.axes_deg()
+    fn, P, U = make_block_fn(aero), aircraft.nondim(0.0), jnp.zeros((1, 3))
+
+    def grid(chunk_rows):
+        out = list(evaluate_blocks(fn, P, a, jnp.deg2rad(b), U, chunk_rows))
+        return {k: np.concatenate([blk[k] if k == "cells" or i == len(out) - 1
+                                   else blk[k][..., :-1, :] for i, blk in enumerate(out)],
+                                  axis=-2) for k in out[0]}
+    ref = grid(0)
+    assert block_rows(a.size, b.size) == a.size - 1          # one block
+    other = grid(10)
+    for k in ("flags", "cells"):
+        np.testing.assert_array_equal(other[k], ref[k], err_msg=k)
+    for k in ("sigma_q", "sigma_r", "p_hat", "q_hat", "r_hat", "delta"):
+        np.testing.assert_allclose(other[k], ref[k], rtol=1e-11, atol=1e-13, err_msg=k)
+    assert ref["cells"].sum() >= 2       # and the same cells seed the same refinement
 
 
 def test_jit_and_non_jit_agree(aero, aircraft):

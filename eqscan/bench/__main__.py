@@ -135,8 +135,9 @@ def _limits(res: dict) -> dict:
     """Achieved FLOP/s and bytes/s of the scan against the machine (roofline terms), and
     the elementwise roofline: seconds per point for the flops, the divisions, the square
     roots and the bytes (XLA's count, cache-resident: a block's intermediates fit in L2)
-    at the rates one XLA loop fusion reaches here (calibration), the largest of which
-    bounds the rate of one program on one core. Were every counted byte DRAM traffic, the
+    at the rates one XLA loop fusion reaches here (calibration; XLA:CPU splits a loop
+    fusion over the cores, as it does the scan's), the largest of which bounds the
+    scan's rate on this machine. Were every counted byte DRAM traffic, the
     bound would be ``bytes_at_dram_triad_s_per_point`` (reported, not used: it is
     exceeded in practice)."""
     if "scan" not in res:
@@ -164,9 +165,9 @@ def _limits(res: dict) -> dict:
             "fraction_of_nominal_peak": flops / peak if peak else None,
             "fraction_of_triad_bandwidth": bw / cal["triad_bytes_per_s"],
             "elementwise_roofline_s_per_point": terms, "binding_term": bound,
-            "roofline_points_per_s_one_core": 1.0 / terms[bound],
+            "roofline_points_per_s": 1.0 / terms[bound],
             "bytes_at_dram_triad_s_per_point": dram,
-            "fraction_of_roofline_one_core": row["per_s_best"] * terms[bound]}
+            "fraction_of_roofline": row["per_s_best"] * terms[bound]}
 
 
 def _targets(res: dict) -> list[dict]:

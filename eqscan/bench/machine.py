@@ -129,6 +129,7 @@ def calibrate(n: int = 1024, reps: int = 5, mem_mb: int = 256) -> dict:
 
 
 ELEMENTWISE_CHAIN = 32      # dependent operations per element in each elementwise kernel
+TRIAD_LOOP = 32             # cache-resident triads per timed call
 
 
 def elementwise_rates(n: int = 1 << 16, reps: int = 5) -> dict:
@@ -136,7 +137,9 @@ def elementwise_rates(n: int = 1 << 16, reps: int = 5) -> dict:
     (Horner steps, 2 flop each), divisions and square roots (``ELEMENTWISE_CHAIN`` per
     element, independent across elements, so vector throughput, not latency, is timed),
     and the triad's bytes/s with cache-resident arrays. These are the roofs of the scan's
-    grid stage, which is elementwise, not matmul, and whose intermediates live in cache."""
+    grid stage, which is elementwise, not matmul, and whose intermediates live in cache.
+    XLA:CPU runs each such fusion on all the cores (CPU/wall 1.8 on 2 cores, measured),
+    as it runs the scan's."""
     import jax
     import jax.numpy as jnp
     x = jnp.linspace(0.5, 1.5, n)
@@ -158,12 +161,15 @@ def elementwise_rates(n: int = 1 << 16, reps: int = 5) -> dict:
         t = min(_timed(lambda: jax.block_until_ready(fn(x))) for _ in range(3 * reps))
         out[name] = per_elem * n / t
     # the same triad as calibrate()'s, on arrays that stay in L2 (3 × n × 8 bytes = 1.5 MB):
-    # the bandwidth between XLA fusions whose operands are cache-resident
+    # the bandwidth between XLA fusions whose operands are cache-resident. TRIAD_LOOP
+    # triads in one program (a loop: one fusion per pass, y read and written each time), so
+    # that the ≈ 20 µs of a dispatch, as long as one pass, is not counted as traffic
     y = x + 1.0
-    triad = jax.jit(lambda x, y: 2.5 * x + y)
+    triad = jax.jit(lambda x, y: jax.lax.fori_loop(0, TRIAD_LOOP,
+                                                   lambda i, y: 2.5 * x + 0.5 * y, y))
     jax.block_until_ready(triad(x, y))
-    t = min(_timed(lambda: jax.block_until_ready(triad(x, y))) for _ in range(20 * reps))
-    out["triad_cache_bytes_per_s"] = 3 * 8 * n / t
+    t = min(_timed(lambda: jax.block_until_ready(triad(x, y))) for _ in range(5 * reps))
+    out["triad_cache_bytes_per_s"] = TRIAD_LOOP * 3 * 8 * n / t
     return out
 
 

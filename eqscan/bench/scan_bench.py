@@ -2,7 +2,7 @@
 XLA cost per point, and float32 against float64.
 
 The eqscan case is the scan's grid phase as :class:`eqscan.scan.driver.ScanJob` runs it:
-α-blocks of ``GridSettings.chunk_rows`` rows through :func:`eqscan.scan.grid.evaluate_blocks`
+near-equal α-blocks (:func:`eqscan.scan.grid.block_rows`) through :func:`eqscan.scan.grid.evaluate_blocks`
 (σ_q, σ_r, p̂, q̂, r̂ of both roots, Δ, flags and crossing cells, copied to host arrays).
 Grids cover the default box α −20…90°, β −30…30° with Na/Nb = 110/60.
 """
@@ -20,8 +20,8 @@ import numpy as np
 from eqscan.bench.numpy_model import NumpyGridModel, ScipyPointModel
 from eqscan.bench.timing import first_then_repeat, rate, repeat
 from eqscan.model.eom import Controls
-from eqscan.scan.grid import (GridSettings, block_fields, block_stages, evaluate_blocks,
-                              make_block_fn)
+from eqscan.scan.grid import (GridSettings, block_fields, block_rows, block_stages,
+                              evaluate_blocks, make_block_fn)
 
 BOX = (-20.0, 90.0, -30.0, 30.0)
 GROUPS = ("A", "mu", "Ix", "Iy", "Iz", "Ixz", "h", "k2", "k5", "x_cg")
@@ -61,6 +61,7 @@ def bench_eqscan(aero, P, grids, repeats: int, budget_s: float, chunk_rows: int)
         t = first_then_repeat(lambda: eqscan_grid(fn, P, a, beta, U, chunk_rows), repeats, budget_s)
         npts = a.size * b.size
         rows.append({"n_points": npts, "shape": [a.size, b.size], "chunk_rows": chunk_rows,
+                     "block_rows": block_rows(a.size, b.size, chunk_rows),
                      **_strip(t), **rate(npts, t)})
     return rows
 
@@ -250,8 +251,8 @@ def run(aero, tables, P, *, quick: bool, budget_s: float, log=print,
     log("scan: SciPy per point (sample) ...")
     sp = bench_scipy_points(ScipyPointModel(tables, lef_blend_deg=aero.lef_blend_deg), Pd,
                             50 if quick else 400)
-    cost = cost_per_point(aero, P, chunk + 1, nb if not quick else grids[-1][1].size,
-                          fresh=not quick)
+    nb_cost = nb if not quick else grids[-1][1].size
+    cost = cost_per_point(aero, P, block_rows(na, nb_cost, chunk) + 1, nb_cost, fresh=not quick)
     out = {"sizes": eq_rows, "numpy_vectorised": np_rows, "scipy_per_point": sp,
            "numpy_agreement": numpy_agreement(aero, P, npm, grids[1]),
            "cost_analysis": cost, "default_grid_points": na * nb}

@@ -9,8 +9,8 @@ ignored and recomputed. A single HDF5 side file could not promise that: a proces
 while HDF5 updates its metadata can leave the whole file unreadable.
 
 Each stage records a fingerprint (SHA-256 of the resolved configuration, which the
-caller makes include the table hash, the stage name and the number of chunks); resuming
-with a different one is refused. Each chunk carries a SHA-256 of its index, its
+caller makes include the table hash, and of :data:`LAYOUT`, the stage name and the number
+of chunks); resuming with a different one is refused. Each chunk carries a SHA-256 of its index, its
 fingerprint and every array (name, dtype, shape, bytes), verified whenever it is read: a
 chunk with flipped bytes, truncated, or copied under another index is reported (one
 stderr line, and in :attr:`ChunkStore.rejected`) and recomputed, never used.
@@ -37,6 +37,10 @@ from eqscan.io.hdf5 import atomic_h5
 from eqscan.io.signals import raise_if_signalled
 
 _MARKER = "eqscan-checkpoint.json"
+# what a chunk holds for a given configuration; raised whenever that changes, so that a
+# checkpoint of an earlier eqscan is refused on resume, not misread (2: the scan's α-blocks
+# of near-equal size, eqscan.scan.grid.block_rows)
+LAYOUT = 2
 _STAGE_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
@@ -125,7 +129,8 @@ class ChunkStore:
 
     def __init__(self, path: str | os.PathLike, config: Any = ""):
         self.path = Path(path)
-        self.config_hash = config_fingerprint(config)
+        self.config_hash = config_fingerprint(f"chunk layout {LAYOUT}\0"
+                                              + config_fingerprint(config))
         self.rejected: list[tuple[str, int, str]] = []   # (stage, chunk, why) recomputed
         if self.path.exists() and not (self.path / _MARKER).is_file():
             if not self.path.is_dir() or any(self.path.iterdir()):
@@ -160,7 +165,7 @@ class ChunkStore:
         if meta is not None and resume and meta.get("fingerprint") != fp:
             why = (f"{meta.get('n_chunks')} chunks, now {n_chunks}"
                    if meta.get("config_hash") == self.config_hash
-                   else "a different configuration")
+                   else "a different configuration or eqscan chunk layout")
             raise CheckpointError(
                 f"{self.path}: stage {stage!r} was checkpointed with {why} "
                 f"(fingerprint {str(meta.get('fingerprint'))[:12]}, now {fp[:12]}); "

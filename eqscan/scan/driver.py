@@ -61,7 +61,8 @@ class ScanJob:
             raise ValueError(f"controls: expected (K, 3) rows of (δa, δe, δr) deg, "
                              f"got shape {self.controls.shape}")
         self.alpha_deg, self.beta_deg = settings.grid.axes_deg()
-        self.blocks = list(iter_blocks(self.alpha_deg.size, settings.grid.chunk_rows))
+        self.rows = settings.grid.block_rows()
+        self.blocks = list(iter_blocks(self.alpha_deg.size, self.rows))
         self.mesh = device_mesh(devices) if len(devices) > 1 else None
         self.width = len(devices) if self.mesh is not None else 1
         self._block_fn = make_block_fn(aero, self.mesh)
@@ -75,11 +76,10 @@ class ScanJob:
     def _dispatch(self, ids: tuple[int, ...]):
         args = (self._P0, self.alpha_deg, jnp.deg2rad(self.beta_deg), jnp.asarray(self.controls))
         if self.mesh is None:
-            return dispatch_block(self._block_fn, *args, *self.blocks[ids[0]],
-                                  self.settings.grid.chunk_rows)
+            return dispatch_block(self._block_fn, *args, *self.blocks[ids[0]], self.rows)
         padded = list(ids) + [ids[-1]] * (self.width - len(ids))   # every device computes
         return dispatch_blocks(self._block_fn, self.mesh, *args,
-                               [self.blocks[i] for i in padded], self.settings.grid.chunk_rows)
+                               [self.blocks[i] for i in padded], self.rows)
 
     def _fetch(self, pending) -> list[dict[str, np.ndarray]]:
         return [fetch_block(pending)] if self.mesh is None else fetch_blocks(pending)

@@ -1,9 +1,11 @@
 """Chunked evaluation of the reduced-model fields over dense α–β grids, with flags.
 
 The grid is a tensor product of α (rows) and β (columns) in degrees. It is processed in
-blocks of ``chunk_rows`` α-rows (each block three compiled calls, see :func:`make_block_fn`;
+blocks of :func:`block_rows` α-rows (each block three compiled calls, see :func:`make_block_fn`;
 the last block padded so nothing recompiles), vmapped over the control vectors, so memory
-is bounded by the block whatever the grid size. Each block returns the fields of its rows and its crossing cells
+is bounded by the block whatever the grid size. The blocks are of near-equal size (at most
+``chunk_rows`` rows; by default as many rows as keep a block within :data:`BLOCK_POINTS`
+grid points): the padding is less than one row a block, never most of the last block. Each block returns the fields of its rows and its crossing cells
 (the block carries one extra row so that cells across block borders are seen once).
 
 Flags (uint8 bit mask per grid point and root) say why a field value is not usable:
@@ -36,6 +38,10 @@ FLAG_MEANINGS = {0: "ok", FLAG_NO_ROOT: "no_real_root", FLAG_SINGULAR: "singular
                  FLAG_COS_ALPHA: "cos_alpha_near_zero", FLAG_OUT_OF_TABLE: "outside_tables",
                  FLAG_NONFINITE: "non_finite"}
 UNUSABLE = FLAG_NO_ROOT | FLAG_SINGULAR | FLAG_NONFINITE
+# grid points a block holds at most when chunk_rows = 0: ≈ 2.2e5 was the fastest block on
+# the 2-core CPU for grids of 1e6 to 1e7 points (docs/performance.md); its intermediates
+# stay in cache
+BLOCK_POINTS = 2 ** 18
 __doc__ += "\n".join(f"  {k:3d} {v}" for k, v in FLAG_MEANINGS.items() if k)
 
 
@@ -48,9 +54,10 @@ class GridSettings:
     beta_min_deg: float = setting(-30.0, lo=-89.0, hi=89.0, unit="deg")
     beta_max_deg: float = setting(30.0, lo=-89.0, hi=89.0, unit="deg")
     step_deg: float = setting(0.1, lo=1e-4, hi=10.0, unit="deg")
-    # 128 rows x 601 columns: large enough to amortise the three dispatches and the axis
-    # stage of a block (≈ 0.5 ms), small enough for its intermediates to stay in cache
-    chunk_rows: int = setting(128, lo=1, hi=100000, doc="α-rows per compiled block")
+    chunk_rows: int = setting(0, lo=0, hi=100000,
+                              doc="most α-rows per compiled block, the blocks of near-equal "
+                                  f"size; 0: as many as keep a block within {BLOCK_POINTS} "
+                                  "grid points (one control vector)")
 
     def __post_init__(self):
         check_settings(self, "scan.grid.")
@@ -72,6 +79,20 @@ class GridSettings:
             n = int(round((hi - lo) / self.step_deg)) + 1
             return np.linspace(lo, hi, n)
         return axis(self.alpha_min_deg, self.alpha_max_deg), axis(self.beta_min_deg, self.beta_max_deg)
+
+    def block_rows(self) -> int:
+        """:func:`block_rows` of this grid."""
+        a, b = self.axes_deg()
+        return block_rows(a.size, b.size, self.chunk_rows)
+
+
+def block_rows(n_alpha: int, n_beta: int, chunk_rows: int = 0) -> int:
+    """Rows of cells per block: the C = n_alpha − 1 cell rows in B = ⌈C / cap⌉ blocks of
+    ⌈C / B⌉ rows, cap = ``chunk_rows``, or if 0 the most rows with (rows + 1) · n_beta ≤
+    :data:`BLOCK_POINTS` (at least 1)."""
+    cells = max(n_alpha - 1, 1)
+    cap = chunk_rows or max(1, BLOCK_POINTS // max(n_beta, 1) - 1)
+    return -(-cells // -(-cells // cap))
 
 
 def _axis_flags(aero, P, alpha, beta):
@@ -198,35 +219,36 @@ def _build_block_fn_on(aero: AeroModel, mesh):
                   per_device(masked, mesh, {0}, donate_argnums=0))
 
 
-def iter_blocks(n_alpha: int, chunk_rows: int) -> Iterator[tuple[int, int]]:
-    """(start, stop) row ranges of the blocks; cells of a block are rows start…stop−1."""
-    for start in range(0, max(n_alpha - 1, 1), chunk_rows):
-        yield start, min(start + chunk_rows, n_alpha - 1)
+def iter_blocks(n_alpha: int, rows: int) -> Iterator[tuple[int, int]]:
+    """(start, stop) row ranges of blocks of ``rows`` cell rows (:func:`block_rows`); cells
+    of a block are rows start…stop−1."""
+    for start in range(0, max(n_alpha - 1, 1), rows):
+        yield start, min(start + rows, n_alpha - 1)
 
 
-def _block_rows_rad(alpha_deg: np.ndarray, start: int, stop: int, chunk_rows: int):
-    """α (rad) of rows start…stop (inclusive), padded to chunk_rows + 1 with the last row."""
-    rows = alpha_deg[start:stop + 1]
-    padded = np.concatenate([rows, np.full(chunk_rows + 1 - rows.size, rows[-1])])
+def _block_rows_rad(alpha_deg: np.ndarray, start: int, stop: int, rows: int):
+    """α (rad) of rows start…stop (inclusive), padded to rows + 1 with the last row."""
+    part = alpha_deg[start:stop + 1]
+    padded = np.concatenate([part, np.full(rows + 1 - part.size, part[-1])])
     return jnp.deg2rad(jnp.asarray(padded))
 
 
 def dispatch_block(block_fn, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U, start: int,
-                   stop: int, chunk_rows: int):
-    """Start rows start…stop (inclusive, one overlap row, padded to chunk_rows + 1) on the
+                   stop: int, rows: int):
+    """Start rows start…stop (inclusive, one overlap row, padded to rows + 1) on the
     device and return at once (JAX dispatches asynchronously): ``(outputs, stop − start)``
     for :func:`fetch_block`. Dispatching the next block before fetching this one lets the
     two run at the same time (XLA:CPU runs a loop fusion on one core)."""
-    return block_fn(_block_rows_rad(alpha_deg, start, stop, chunk_rows), beta_rad, U, P), \
+    return block_fn(_block_rows_rad(alpha_deg, start, stop, rows), beta_rad, U, P), \
         stop - start
 
 
 def dispatch_blocks(block_fn, mesh, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U,
-                    ranges: list[tuple[int, int]], chunk_rows: int):
+                    ranges: list[tuple[int, int]], rows: int):
     """:func:`dispatch_block` of the row ranges ``ranges[j]`` on device j of ``mesh``, in
     one call of ``make_block_fn(aero, mesh)``: ``(outputs, [stop − start, …])`` for
     :func:`fetch_blocks`."""
-    alpha = assemble(mesh, [_block_rows_rad(alpha_deg, a, b, chunk_rows) for a, b in ranges])
+    alpha = assemble(mesh, [_block_rows_rad(alpha_deg, a, b, rows) for a, b in ranges])
     return block_fn(alpha, beta_rad, U, P), [b - a for a, b in ranges]
 
 
@@ -245,13 +267,15 @@ def fetch_blocks(pending) -> list[dict[str, np.ndarray]]:
 
 
 def evaluate_blocks(block_fn, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U,
-                    chunk_rows: int) -> Iterator[dict[str, np.ndarray]]:
-    """Every block of :func:`iter_blocks` in order, each dispatched while the one before
-    is fetched (one block in flight: at most two blocks' outputs in memory)."""
-    blocks = list(iter_blocks(alpha_deg.size, chunk_rows))
-    pending = dispatch_block(block_fn, P, alpha_deg, beta_rad, U, *blocks[0], chunk_rows)
+                    chunk_rows: int = 0) -> Iterator[dict[str, np.ndarray]]:
+    """Every block of :func:`iter_blocks` (``chunk_rows`` as in :func:`block_rows`) in
+    order, each dispatched while the one before is fetched (one block in flight: at most
+    two blocks' outputs in memory)."""
+    rows = block_rows(alpha_deg.size, np.size(beta_rad), chunk_rows)
+    blocks = list(iter_blocks(alpha_deg.size, rows))
+    pending = dispatch_block(block_fn, P, alpha_deg, beta_rad, U, *blocks[0], rows)
     for nxt in blocks[1:]:
-        ahead = dispatch_block(block_fn, P, alpha_deg, beta_rad, U, *nxt, chunk_rows)
+        ahead = dispatch_block(block_fn, P, alpha_deg, beta_rad, U, *nxt, rows)
         yield fetch_block(pending)
         pending = ahead
     yield fetch_block(pending)
