@@ -84,6 +84,19 @@ def _write_grid(path):
     return alpha, beta, field, status
 
 
+def test_compressed_arrays_are_shuffled_deflated_and_exact(tmp_path):
+    """compression="gzip" is HDF5's shuffle then deflate at level 1 (standard filters),
+    lossless, and smaller than deflate alone on smooth float64 fields."""
+    a = np.linspace(0.0, 1.0, 200_000).reshape(400, 500) ** 3
+    with atomic_h5(tmp_path / "c.h5") as h5:
+        ds = write_array(h5, "x", a, units="1", long_name="x", compression="gzip")
+        assert (ds.compression, ds.compression_opts, ds.shuffle) == ("gzip", 1, True)
+        h5.create_dataset("plain_deflate", data=a, compression="gzip", compression_opts=1)
+    with h5py.File(tmp_path / "c.h5", "r") as h5:
+        np.testing.assert_array_equal(h5["x"][()], a)
+        assert h5["x"].id.get_storage_size() < h5["plain_deflate"].id.get_storage_size()
+
+
 def test_units_and_mask_flags_are_stored(tmp_path):
     path = tmp_path / "r.h5"
     _, _, field, status = _write_grid(path)

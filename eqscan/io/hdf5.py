@@ -216,10 +216,21 @@ def _as_storable(name: str, data: Any) -> np.ndarray:
     return arr
 
 
-def _create(group: h5py.Group, name: str, data: np.ndarray, **kwargs) -> h5py.Dataset:
+def filters(compression: str | None) -> dict:
+    """``create_dataset`` keywords for ``compression``: "gzip" is deflate at level 1 after
+    HDF5's byte shuffle (both standard filters, readable by netCDF-C, h5py and xarray): on
+    the scan's float64 fields 2× faster to write than deflate level 4 alone, and 14 %
+    smaller (docs/performance.md)."""
+    if compression == "gzip":
+        return {"compression": "gzip", "compression_opts": 1, "shuffle": True}
+    return {"compression": compression} if compression else {}
+
+
+def _create(group: h5py.Group, name: str, data: np.ndarray,
+            compression: str | None = None) -> h5py.Dataset:
     if name in group:
         raise ValueError(f"{group.name.rstrip('/')}/{name} already exists")
-    return group.create_dataset(name, data=data, **kwargs)
+    return group.create_dataset(name, data=data, **filters(compression))
 
 
 def write_array(group: h5py.Group, name: str, data: Any, *, units: str, long_name: str,

@@ -42,8 +42,9 @@ import h5py
 import numpy as np
 
 from eqscan._settings import settings_to_dict
-from eqscan.io.hdf5 import (atomic_h5, attach_dims, flag_meanings, make_dimension, read_group, set_attrs,
-                            write_array, write_json_attr, write_mask, write_table)
+from eqscan.io.hdf5 import (atomic_h5, attach_dims, filters, flag_meanings, make_dimension,
+                            read_group, set_attrs, write_array, write_json_attr, write_mask,
+                            write_table)
 from eqscan.io.completeness_file import write_completeness, write_deflation
 from eqscan.io.provenance import provenance, write_provenance
 from eqscan.solve.status import STATUS_MEANINGS
@@ -129,7 +130,7 @@ def _write_columns(g: h5py.Group, name: str, values, dim: str, names, units, wha
     make_dimension(g, dim, np.asarray(names, dtype=object), "1", f"{what} name")
     write_array(g, f"{dim}_units", np.asarray(units, dtype=object), units="1", dims=(dim,),
                 long_name=f"units of each {what}")
-    ds = g.create_dataset(name, data=np.asarray(values), compression=comp)
+    ds = g.create_dataset(name, data=np.asarray(values), **filters(comp))
     set_attrs(ds, {"long_name": long_name, "coordinates": f"{dim}_units"})
     attach_dims(ds, ("start", dim))
 
