@@ -48,7 +48,8 @@ def _parser() -> argparse.ArgumentParser:
                         "atlas (opt-in: the 21 x 21 atlas of configs/atlas.toml, sampled "
                         "against full multistarts)")
     p.add_argument("--scan-chunk-rows", type=int, default=None,
-                   help="α-rows per scan block (default: the scan's, 128; a GPU wants ~1000)")
+                   help="most α-rows per scan block, the blocks of near-equal size (default: "
+                        "the scan's, blocks of at most 2^18 points; a GPU wants ~1000 rows)")
     p.add_argument("--pool-size", type=int, default=None,
                    help="solver lanes of the multistart (default: the solver's, 256; a GPU "
                         "wants ~1e5)")
