@@ -14,7 +14,7 @@ from pathlib import Path
 
 from eqscan.config.loader import config_to_toml
 from eqscan.config.schema import StudyConfig
-from eqscan.scan.grid import iter_blocks
+from eqscan.scan.grid import block_rows, iter_blocks
 
 #: Rates measured by ``python -m benchmarks`` (benchmarks/results.json, 2 cores, loaded
 #: machine): scan grid points/s (10⁷-point grid, median), multistart starts/s (default
@@ -54,7 +54,8 @@ def plan(configs: list[StudyConfig], stages: tuple[str, ...]) -> dict:
     if "scan" in stages:
         g = configs[0].scan.grid
         a, b = g.axes_deg()
-        out["scan_blocks"] = len(configs) * len(list(iter_blocks(a.size, g.block_rows())))
+        rows = block_rows(a.size, b.size, g.chunk_rows)
+        out["scan_blocks"] = len(configs) * len(list(iter_blocks(a.size, rows)))
         out["scan_points"] = cases * a.size * b.size
         out["estimate_s"]["scan"] = (rates["scan_compile_s"]
                                      + out["scan_points"] / rates["scan_points_per_s"])

@@ -5,7 +5,8 @@ control vector: σ_q, σ_r, p̂, q̂, r̂ for both roots in float64, 2 uint8 fla
 90 B) held in memory about four times over (the blocks, their concatenation over α, the
 stack over cases, the file's image, see :func:`eqscan.io.hdf5.atomic_h5`) and written
 twice on disk (the checkpoint store, then the result
-file), plus one block's working set (≈ 600 B a point of its ``block_rows() + 1`` rows); the
+file), plus one block's working set (≈ 600 B a point of its
+:func:`~eqscan.scan.grid.block_rows` + 1 rows); the
 multistart's per-start results (≈ 140 B a start, see :mod:`eqscan.multistart.run`) in
 memory and on disk. :func:`check_resources` refuses a study whose estimate exceeds the
 limits (default: half the physical memory, and the free space of the output's file
@@ -19,6 +20,8 @@ import math
 import os
 import shutil
 from pathlib import Path
+
+from eqscan.scan.grid import block_rows
 
 FIELD_BYTES_PER_POINT = 2 * 5 * 8 + 2 + 8     # per grid point and control vector
 BLOCK_BYTES_PER_POINT = 600                    # working set of one compiled block
@@ -72,7 +75,8 @@ def estimate(configs: list, stages: tuple[str, ...]) -> Estimate:
             k = _n_controls(c.controls)
             if c.scan.store_fields:
                 fields += float(na) * nb * k * FIELD_BYTES_PER_POINT
-            block = max(block, float(c.scan.grid.block_rows() + 1) * nb * k
+            rows = block_rows(na, nb, c.scan.grid.chunk_rows)
+            block = max(block, float(rows + 1) * nb * k
                         * BLOCK_BYTES_PER_POINT)
         memory += 4 * fields + block
         disk += 2 * fields

@@ -11,6 +11,7 @@ import eqscan  # noqa: F401  (enables float64)
 from eqscan.model.aero import build_aero
 from eqscan.model.aircraft import Aircraft
 from eqscan.model.tables import load_tables
+from eqscan.solve.batched import THREADS_ENV
 
 
 #: Test files that trace the same F-16 kernels: one pytest-xdist worker runs them both, so
@@ -26,7 +27,7 @@ def _share_the_cores_between_workers() -> None:
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     if workers > 1:
         share = max(1, len(os.sched_getaffinity(0)) // workers)
-        os.environ.setdefault("EQSCAN_SOLVE_THREADS", str(share))
+        os.environ.setdefault(THREADS_ENV, str(share))
 
 
 _share_the_cores_between_workers()

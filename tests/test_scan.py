@@ -150,8 +150,9 @@ def test_blocks_are_near_equal_and_cover_every_cell_row_once(n_alpha, n_beta, ca
 
 
 def test_any_blocking_gives_the_same_flags_cells_and_fields(aero, aircraft):
-    """Blocks of 10 (the last of 6) or all 56 cell rows: the same flags and crossing cells, fields equal
-    to rounding (the table product's summation order depends on the block's shape)."""
+    """Blocks of 10 (the last of 6) or all 56 cell rows: the same flags and crossing cells,
+    fields equal to rounding (the table product's summation order depends on the block's
+    shape)."""
     g = GridSettings(step_deg=0.25, **WINDOW)
     a, b = g.axes_deg()
     fn, P, U = make_block_fn(aero), aircraft.nondim(0.0), jnp.zeros((1, 3))

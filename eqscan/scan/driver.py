@@ -17,8 +17,8 @@ from eqscan._devices import device_mesh
 from eqscan._settings import check_settings, setting
 from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft
-from eqscan.scan.grid import (GridSettings, dispatch_block, dispatch_blocks, fetch_block,
-                              fetch_blocks, iter_blocks, make_block_fn)
+from eqscan.scan.grid import (GridSettings, block_rows, dispatch_block, dispatch_blocks,
+                              fetch_block, fetch_blocks, iter_blocks, make_block_fn)
 from eqscan.scan.refine import RefineSettings, make_refiner, refine_candidates
 
 
@@ -61,7 +61,7 @@ class ScanJob:
             raise ValueError(f"controls: expected (K, 3) rows of (δa, δe, δr) deg, "
                              f"got shape {self.controls.shape}")
         self.alpha_deg, self.beta_deg = settings.grid.axes_deg()
-        self.rows = settings.grid.block_rows()
+        self.rows = block_rows(self.alpha_deg.size, self.beta_deg.size, settings.grid.chunk_rows)
         self.blocks = list(iter_blocks(self.alpha_deg.size, self.rows))
         self.mesh = device_mesh(devices) if len(devices) > 1 else None
         self.width = len(devices) if self.mesh is not None else 1

@@ -1,11 +1,12 @@
 """Chunked evaluation of the reduced-model fields over dense α–β grids, with flags.
 
 The grid is a tensor product of α (rows) and β (columns) in degrees. It is processed in
-blocks of :func:`block_rows` α-rows (each block three compiled calls, see :func:`make_block_fn`;
-the last block padded so nothing recompiles), vmapped over the control vectors, so memory
-is bounded by the block whatever the grid size. The blocks are of near-equal size (at most
-``chunk_rows`` rows; by default as many rows as keep a block within :data:`BLOCK_POINTS`
-grid points): the padding is less than one row a block, never most of the last block. Each block returns the fields of its rows and its crossing cells
+blocks of :func:`block_rows` α-rows (each block three compiled calls, see
+:func:`make_block_fn`; the last block padded so nothing recompiles), vmapped over the
+control vectors, so memory is bounded by the block whatever the grid size. The blocks are
+of near-equal size (at most ``chunk_rows`` rows; by default as many rows as keep a block
+within :data:`BLOCK_POINTS` grid points): the padding is less than one row a block, never
+most of the last block. Each block returns the fields of its rows and its crossing cells
 (the block carries one extra row so that cells across block borders are seen once).
 
 Flags (uint8 bit mask per grid point and root) say why a field value is not usable:
@@ -79,11 +80,6 @@ class GridSettings:
             n = int(round((hi - lo) / self.step_deg)) + 1
             return np.linspace(lo, hi, n)
         return axis(self.alpha_min_deg, self.alpha_max_deg), axis(self.beta_min_deg, self.beta_max_deg)
-
-    def block_rows(self) -> int:
-        """:func:`block_rows` of this grid."""
-        a, b = self.axes_deg()
-        return block_rows(a.size, b.size, self.chunk_rows)
 
 
 def block_rows(n_alpha: int, n_beta: int, chunk_rows: int = 0) -> int:
@@ -237,8 +233,8 @@ def dispatch_block(block_fn, P: NondimParams, alpha_deg: np.ndarray, beta_rad, U
                    stop: int, rows: int):
     """Start rows start…stop (inclusive, one overlap row, padded to rows + 1) on the
     device and return at once (JAX dispatches asynchronously): ``(outputs, stop − start)``
-    for :func:`fetch_block`. Dispatching the next block before fetching this one lets the
-    two run at the same time (XLA:CPU runs a loop fusion on one core)."""
+    for :func:`fetch_block`. Dispatching the next block before fetching this one keeps
+    the device busy while the host copies the block before it."""
     return block_fn(_block_rows_rad(alpha_deg, start, stop, rows), beta_rad, U, P), \
         stop - start
 

@@ -60,6 +60,7 @@ _EVAL_BLOCK = 32        # lanes per evaluation of f; pool_size is a multiple, >=
 _QUEUE = 16              # starts queued on the device per call, in units of pool_size
 _MIN_CASES = 16         # case_args rows compiled at least (padded): small families share
 _MAX_THREADS = 4        # threads = 0 uses at most this many host threads
+_THREADS_HI = 64        # the most host threads solve.threads or $EQSCAN_SOLVE_THREADS sets
 THREADS_ENV = "EQSCAN_SOLVE_THREADS"   # threads = 0: this process's count, if set
 
 
@@ -89,7 +90,7 @@ class BatchSettings:
                              doc=f"lanes advanced together, a multiple of {_EVAL_BLOCK}")
     iters_per_call: int = setting(64, lo=1, hi=1_000_000,
                                   doc="most iterations per jitted call (host round trip)")
-    threads: int = setting(0, lo=0, hi=64,
+    threads: int = setting(0, lo=0, hi=_THREADS_HI,
                            doc="host threads, each driving a pool on its share of an (N, n) "
                                "array of starts (at least 2 pool_size starts a share); 0: "
                                f"1 on an accelerator, else ${THREADS_ENV} if set, else one "
@@ -394,13 +395,13 @@ def share_bounds(n_starts: int, n_shares: int) -> list[tuple[int, int]]:
 
 
 def env_threads() -> int | None:
-    """``$EQSCAN_SOLVE_THREADS`` as a count in [1, 64], None if unset; a
+    """``$EQSCAN_SOLVE_THREADS`` as a count in [1, :data:`_THREADS_HI`], None if unset; a
     :class:`ConfigError` naming it for any other value."""
     env = os.environ.get(THREADS_ENV, "")
     if not env:
         return None
-    if not env.isdigit() or not 1 <= int(env) <= 64:
-        raise ConfigError(f"${THREADS_ENV} = {env!r}: expected an integer in [1, 64]")
+    if not env.isdigit() or not 1 <= int(env) <= _THREADS_HI:
+        raise ConfigError(f"${THREADS_ENV} = {env!r}: expected an integer in [1, {_THREADS_HI}]")
     return int(env)
 
 
