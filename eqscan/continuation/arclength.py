@@ -67,28 +67,31 @@ def _newton(f, z0, border, target, fix_lam, x_scale, args, tol, max_iter, extra_
 
     With ``fix_lam`` the lam component is held exactly at ``target`` (``border`` must be e_lam).
     Returns ``(z, r, G_z, iterations)``; the Jacobian is the one at the returned ``z``.
+    The loop's first pass evaluates ``r`` and ``G_z`` at ``z0`` (no update), so the
+    program holds one copy of the model's Jacobian (two took twice as long to compile).
     """
     def project(z):
         return z.at[-1].set(jnp.where(fix_lam, target, z[-1]))
 
     def cond(state):
-        _, r, jac, it, extra = state
+        _, r, jac, it, extra, fresh = state
         finite = jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(jac))
         pending = (jnp.max(jnp.abs(r)) > tol) | (extra < extra_iter)
-        return pending & finite & (it < max_iter)
+        return fresh | (pending & finite & (it < max_iter))
 
     def body(state):
-        z, r, jac, it, extra = state
+        z, r, jac, it, extra, fresh = state
         lhs = jnp.vstack([jac, border])
         rhs = jnp.append(r, border @ z - target)
-        z = project(z - jnp.linalg.solve(lhs, rhs))
-        extra = extra + (jnp.max(jnp.abs(r)) <= tol)
+        z = jnp.where(fresh, z, project(z - jnp.linalg.solve(lhs, rhs)))
+        extra = extra + (~fresh & (jnp.max(jnp.abs(r)) <= tol))
         r, jac = _residual_and_jacobian(f, z, x_scale, args)
-        return z, r, jac, it + 1, extra
+        return z, r, jac, it + (~fresh).astype(it.dtype), extra, jnp.bool_(False)
 
     z0 = project(z0)
-    r0, jac0 = _residual_and_jacobian(f, z0, x_scale, args)
-    z, r, jac, it, _ = jax.lax.while_loop(cond, body, (z0, r0, jac0, 0, 0))
+    n = z0.shape[0] - 1
+    start = (z0, jnp.zeros(n), jnp.zeros((n, n + 1)), jnp.int32(0), jnp.int32(0), jnp.bool_(True))
+    z, r, jac, it, _, _ = jax.lax.while_loop(cond, body, start)
     return z, r, jac, it
 
 

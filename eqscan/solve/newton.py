@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from eqscan.solve.status import RUNNING, Status
+from eqscan.solve.status import FRESH, RUNNING, Status
 
 _ARMIJO = 1e-4          # sufficient decrease of |f|^2 along the step
 _MAX_HALVINGS = 40      # line-search trials per Newton step
@@ -95,8 +95,12 @@ def row_dot(a: jax.Array, b: jax.Array) -> jax.Array:
 
 
 def residual_and_jacobian(fz: Callable[[jax.Array], jax.Array]):
-    """``z -> (f(z), J(z))`` by forward-mode autodiff, sharing the primal evaluation."""
-    return jax.jacfwd(lambda z: (fz(z), fz(z)), has_aux=True)
+    """``z -> (J(z), f(z))`` by forward-mode autodiff, sharing the primal evaluation (``f``
+    is traced once: its value is both the differentiated output and the aux)."""
+    def twice(z):
+        r = fz(z)
+        return r, r
+    return jax.jacfwd(twice, has_aux=True)
 
 
 def scaled_problem(f, args, x_scale, n: int):
@@ -119,11 +123,11 @@ def stationary(g_inf, cost, gtol):
 
 # --------------------------------------------------------------------------- Newton
 class _State(NamedTuple):
-    z: jax.Array
-    f: jax.Array
-    jac: jax.Array
-    it: jax.Array
-    status: jax.Array
+    z: jax.Array        # (n,) current point, scaled
+    f: jax.Array        # (n,) f there
+    jac: jax.Array      # (n, n) J there
+    it: jax.Array       # () int32 Newton steps taken
+    status: jax.Array   # () int32: FRESH (x0 not yet evaluated), RUNNING or a Status
 
 
 def newton(f: Callable, x0, args=(), *, tol: float = 1e-12, max_iter: int = 50,
@@ -140,6 +144,11 @@ def newton(f: Callable, x0, args=(), *, tol: float = 1e-12, max_iter: int = 50,
     or every trial is non-finite; OUT_OF_RANGE when ``x0`` or every trial is out of range;
     MAX_ITER after ``max_iter`` steps or when the line search fails elsewhere (LOCAL_MIN
     if there ``|J^T f|_inf <= sqrt(gtol) |f|_2^2``).
+
+    The program holds one copy of ``f`` and ``J`` (the first iteration of the loop
+    evaluates them at ``x0``) and one of ``f`` (the line search's trials, the full step
+    first, in one loop): a separate start and first trial held two of each, which took
+    2.2× as long to compile for the F-16 model under ``vmap``.
     """
     x0 = jnp.asarray(x0, dtype=float)
     if x0.ndim != 1:
@@ -147,35 +156,45 @@ def newton(f: Callable, x0, args=(), *, tol: float = 1e-12, max_iter: int = 50,
     n = x0.shape[0]
     fz, scale = scaled_problem(f, args, x_scale, n)
     check_square(jax.eval_shape(fz, x0).shape, n, "newton")
-    fjac = residual_and_jacobian(fz)
-    ok_at = _range_check(in_range, scale)
-
+    fjac, ok_at = residual_and_jacobian(fz), _range_check(in_range, scale)
     z0 = x0 / scale
-    jac0, f0 = fjac(z0)
-    good0 = jnp.all(jnp.isfinite(f0)) & jnp.all(jnp.isfinite(jac0))
-    st0 = jnp.where(ok_at(z0), jnp.where(good0, RUNNING, Status.DIVERGED), Status.OUT_OF_RANGE)
-    st0 = _classify(st0, f0, jac0, jnp.int32(0), z0, tol, gtol, max_iter, x_max)
-    state = _State(z0, f0, jac0, jnp.int32(0), st0.astype(jnp.int32))
+    state = _State(z0, _zeros_like_batch(z0, (n,), float),
+                   _zeros_like_batch(z0, (n, n), float), _zeros_like_batch(z0, (), jnp.int32),
+                   _zeros_like_batch(z0, (), jnp.int32) + FRESH)
 
     def step(s: _State) -> _State:
+        fresh = s.status == FRESH
         dz, ratio = lu_solve_small(s.jac, -s.f)
-        singular = (ratio < SING_TOL) | ~jnp.all(jnp.isfinite(dz))
+        singular = ~fresh & ((ratio < SING_TOL) | ~jnp.all(jnp.isfinite(dz)))
         z_t, ls_status = _line_search(fz, ok_at, s.z, s.f, jnp.where(singular, 0.0, dz),
-                                      ~singular)
+                                      ~singular & ~fresh)
+        z_t = jnp.where(fresh, s.z, z_t)
         jac_t, f_t = fjac(z_t)
-        it = s.it + 1
-        st = _classify(jnp.int32(RUNNING), f_t, jac_t, it, z_t, tol, gtol, max_iter, x_max)
+        it = s.it + (~fresh).astype(jnp.int32)
+        usable = jnp.all(jnp.isfinite(f_t)) & jnp.all(jnp.isfinite(jac_t))
+        start = jnp.where(ok_at(z_t), jnp.where(usable, RUNNING, Status.DIVERGED),
+                          Status.OUT_OF_RANGE)
+        st = _classify(jnp.where(fresh, start, RUNNING), f_t, jac_t, it, z_t, tol, gtol,
+                       max_iter, x_max)
         near_stationary = stationary(jnp.max(jnp.abs(normal_equations(s.jac, s.f)[1])),
                                      0.5 * row_dot(s.f, s.f), jnp.sqrt(gtol))
         stalled = jnp.where(near_stationary, Status.LOCAL_MIN, Status.MAX_ITER)
-        st = jnp.where(ls_status == RUNNING, st,
+        st = jnp.where(fresh | (ls_status == RUNNING), st,
                        jnp.where(ls_status == Status.MAX_ITER, stalled, ls_status))
         new = _State(z_t, f_t, jac_t, it, st.astype(jnp.int32))
         stop_singular = s._replace(status=jnp.int32(Status.SINGULAR))
         return jax.tree.map(lambda a, b: jnp.where(singular, a, b), stop_singular, new)
 
-    s = lax.while_loop(lambda s: s.status == RUNNING, step, state)
+    s = lax.while_loop(lambda s: (s.status == RUNNING) | (s.status == FRESH), step, state)
     return Solution(s.z * scale, s.status.astype(jnp.int8), s.it, jnp.max(jnp.abs(s.f)))
+
+
+def _zeros_like_batch(x, shape, dtype):
+    """Zeros of ``shape`` that depend on ``x`` (whatever its values), so that under ``vmap``
+    they are batched as ``x`` is. The loop's carry is then batched from the start: vmap's
+    rule for a while loop otherwise batches the body again until the carry's batching
+    settles, which doubled :func:`newton`'s trace time for the F-16 model."""
+    return jnp.zeros(shape, dtype) + jnp.where(jnp.isnan(x[0]), 0, 0).astype(dtype)
 
 
 def _range_check(in_range, scale):
@@ -213,29 +232,28 @@ def backtrack(cost, cost_t, alpha, usable):
 
 def _line_search(fz, ok_at, z, f, dz, active):
     """Backtrack from ``z + dz``; returns the trial point and RUNNING, or ``z`` and a status
-    (MAX_ITER standing for "no sufficient decrease")."""
+    (MAX_ITER standing for "no sufficient decrease"). The trials, the full step first,
+    are one loop with one evaluation of ``f`` (``k`` = −1 before the first)."""
     cost = 0.5 * row_dot(f, f)
 
-    def trial(alpha):
+    def accepted(c):
+        alpha, z_t, cost_t, inside, finite, k = c
+        return (k >= 0) & inside & finite & armijo_accepts(cost, cost_t, alpha)
+
+    def cond(c):
+        return active & ~accepted(c) & (c[5] < _MAX_HALVINGS)
+
+    def body(c):
+        alpha, z_t, cost_t, inside, finite, k = c
+        alpha = jnp.where(k < 0, 1.0, backtrack(cost, cost_t, alpha, inside & finite))
         z_t = z + alpha * dz
         f_t = fz(z_t)
         cost_t = 0.5 * row_dot(f_t, f_t)
-        return z_t, cost_t, ok_at(z_t), jnp.isfinite(cost_t)
+        return alpha, z_t, cost_t, ok_at(z_t), jnp.isfinite(cost_t), k + 1
 
-    def accepted(c):
-        alpha, (z_t, cost_t, inside, finite), k = c
-        return inside & finite & armijo_accepts(cost, cost_t, alpha)
-
-    def cond(c):
-        return active & ~accepted(c) & (c[2] < _MAX_HALVINGS)
-
-    def body(c):
-        alpha, (z_t, cost_t, inside, finite), k = c
-        alpha = backtrack(cost, cost_t, alpha, inside & finite)
-        return alpha, trial(alpha), k + 1
-
-    c = lax.while_loop(cond, body, (jnp.float64(1.0), trial(1.0), 0))
-    _, (z_t, _, inside, finite), _ = c
+    c = lax.while_loop(cond, body, (jnp.float64(1.0), z, cost, jnp.bool_(True),
+                                    jnp.bool_(True), jnp.int32(-1)))
+    _, z_t, _, inside, finite, _ = c
     fail = jnp.where(~inside, Status.OUT_OF_RANGE,
                      jnp.where(~finite, Status.DIVERGED, Status.MAX_ITER))
     ok = accepted(c)
