@@ -124,3 +124,27 @@ def test_baselines_find_the_manufactured_roots_from_the_same_starts(quick_result
     assert b["methods"]["scipy_fd"]["n_starts"] == b["n_scipy"] >= 20
     for name, sp in b["speedups"].items():
         assert _positive(sp["per_start"]) and _positive(sp["per_equilibrium_found"]), name
+
+
+def test_lane_occupancy_follows_the_pools_refill_rule():
+    """Busy lane slots over all slots, worked out by hand for equal starts: a pool of 64
+    lanes runs 128 starts of b iterations (+1 first evaluation) in two waves (no idle
+    lane); 65 starts still take two waves (65 of 128 slots busy); chunks of 96 end one
+    after the other (waves of 64 + 32, then 32: 128 of 3 · 64 slots busy). One start that
+    holds its lane 4× as long as the 63 others keeps their lanes idle for 3 of its 4
+    waves."""
+    import numpy as np
+
+    from eqscan.bench.solve_bench import lane_occupancy
+    from eqscan.multistart.run import MultistartSettings
+    from eqscan.solve.batched import BatchSettings
+
+    one = lambda chunk: MultistartSettings(solve=BatchSettings(pool_size=64, threads=1),
+                                           chunk_size=chunk)
+    b = 9
+    assert lane_occupancy(np.full(128, b), one(1024)) == 1.0
+    assert lane_occupancy(np.full(65, b), one(1024)) == 65 / 128
+    assert lane_occupancy(np.full(128, b), one(96)) == 128 / (3 * 64)
+    long = np.full(64, b)
+    long[0] = 4 * b + 3           # holds its lane for 4 (b + 1) slots
+    assert lane_occupancy(long, one(1024)) == (63 * (b + 1) + 4 * (b + 1)) / (64 * 4 * (b + 1))

@@ -285,7 +285,8 @@ def table(res: dict) -> str:
                              f"(predicted {r['predicted_s']:.0f} s) | | |")
                 continue
             lines.append(f"| multistart (solves/s; compile {m['compile_s']:.1f} s) | {r['n_starts']:,} starts | "
-                         f"{_fmt(r['solves_per_s'])} ({r['converged_fraction']:.0%} conv.) | "
+                         f"{_fmt(r['solves_per_s'])} ({r['converged_fraction']:.0%} conv., "
+                         f"lanes {r['lane_occupancy']:.0%} busy) | "
                          f"SciPy least_squares {_fmt(sp['solves_per_s'])}/s (extrap.) | "
                          f"{_fmt(sp['per_start_s'] / r['per_start_s'])}× |")
         h = m.get("host_threads")

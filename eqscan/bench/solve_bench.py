@@ -21,6 +21,7 @@ entry points (``solve_starts``, ``continue_branch``) so that the smoke test runs
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import math
 import time
 
@@ -44,11 +45,43 @@ def _groups(P) -> dict:
 
 
 # ------------------------------------------------------------------ multistart
-def _ms_row(n: int, out: dict, wall: float) -> dict:
+def _ms_row(n: int, out: dict, wall: float, settings: ms.MultistartSettings) -> dict:
     st = out["status"]
     return {"n_starts": n, "solve_s": wall, "solves_per_s": n / wall,
             "per_start_s": wall / n, "converged_fraction": float(np.mean(st == Status.CONVERGED)),
-            "median_iterations": float(np.median(out["iterations"]))}
+            "median_iterations": float(np.median(out["iterations"])),
+            "mean_iterations": float(np.mean(out["iterations"])),
+            "lane_occupancy": lane_occupancy(out["iterations"], settings)}
+
+
+def lane_occupancy(iterations: np.ndarray, settings: ms.MultistartSettings) -> float:
+    """Busy lanes over all lane slots the pools ran, from the per-start iteration counts.
+
+    A start holds a lane for its iterations plus its first evaluation; a freed lane takes
+    the next start at once (the pool's refill rule), so each pool of C lanes runs for the
+    makespan of a greedy list schedule of its share on C machines. Chunks of
+    ``settings.chunk_size`` are solved one after another, each cut into
+    :func:`eqscan.solve.batched.thread_shares` run at the same time; a chunk lasts as long
+    as its longest share. Returns Σ(iterations + 1) / (C · threads · Σ chunk makespans):
+    1 means no idle lane; what is missing is the pools' tails and the shares' imbalance."""
+    busy = np.asarray(iterations, np.int64) + 1
+    c, m = settings.solve.pool_size, settings.chunk_size
+    span, width = 0, 1
+    for lo in range(0, busy.size, m):
+        chunk = busy[lo:lo + m]
+        shares = thread_shares(np.zeros((chunk.size, 1)), settings.solve)
+        width = max(width, len(shares))
+        span += max(_makespan(chunk[a:b], c) for a, b in shares)
+    return float(busy.sum() / (c * width * span)) if span else 1.0
+
+
+def _makespan(busy: np.ndarray, lanes: int) -> int:
+    """Pool-iterations to run starts needing ``busy`` iterations each, in order, on
+    ``lanes`` lanes that each take the next start when free."""
+    free = [0] * lanes
+    for b in busy.tolist():
+        heapq.heappush(free, heapq.heappop(free) + b)
+    return max(free)
 
 
 def _thread_check(system, starts_of, settings, rows, quick: bool, log) -> dict | None:
@@ -95,8 +128,9 @@ def _aircraft_problem(aero, aircraft, tables, pool_size: int | None = None):
     if pool_size is None:
         settings = ms.MultistartSettings()
     else:                                   # chunks that keep a large (GPU) pool busy
+        chunk = max(ms.MultistartSettings().chunk_size, 4 * pool_size)
         settings = ms.MultistartSettings(solve=BatchSettings(pool_size=pool_size),
-                                         chunk_size=max(16384, 4 * pool_size))
+                                         chunk_size=chunk)
     system = ms.aircraft_system(aero, aircraft, (0.0, 0.0, 0.0), settings)
     pb = meq.case_params(aircraft, (0.0, 0.0, 0.0), settings.thrust_fraction,
                          settings.reference_speed_mps)        # the system's one case
@@ -152,7 +186,7 @@ def bench_multistart(aero, aircraft, tables, *, quick: bool, budget_s: float, lo
         reps = 3 if n <= 1000 else 1
         outs = []
         t = repeat(lambda: outs.append(ms.solve_starts(system, starts, settings)), reps)
-        row = _ms_row(n, outs[-1], t["min_s"])
+        row = _ms_row(n, outs[-1], t["min_s"], settings)
         row.update(min_s=t["min_s"], median_s=t["median_s"], repeats=t["repeats"])
         rows.append(row)
         last_rate = row["solves_per_s"]
@@ -164,7 +198,7 @@ def bench_multistart(aero, aircraft, tables, *, quick: bool, budget_s: float, lo
         log(f"multistart: default grid, {starts.shape[0]} starts ...")
         t0 = time.perf_counter()
         out = ms.solve_starts(system, starts, settings)
-        grid = _ms_row(starts.shape[0], out, time.perf_counter() - t0)
+        grid = _ms_row(starts.shape[0], out, time.perf_counter() - t0, settings)
     log("multistart: SciPy least_squares per start (sample) ...")
     x0s = system.to_unknowns(starts_of(n_sample))
     sp = _scipy_ls(res_np, x0s, system.x_scale, settings.solve.tol)
@@ -292,13 +326,17 @@ def bench_baselines(aero, aircraft, tables, *, quick: bool, log=print,
         n_scipy, problem = 100, "F-16 complete model, 8 unknowns, zero controls, T = 0.2 T_max"
     x0s, tol = system.to_unknowns(starts), settings.solve.tol
     log(f"baselines: eqscan on {len(starts)} starts ...")
-    compile_s = ms.warm_up(system, settings.solve, starts[0])
+    # compiled and run once on the first batch, as optimistix's first call is (timed apart)
+    batch = pool_size or bl.OPTX_BATCH
+    t0 = time.perf_counter()
+    ms.solve_starts(system, starts[:batch], settings)
+    compile_s = time.perf_counter() - t0
     runs = {"eqscan": _eqscan_run(system, starts, settings, compile_s),
             "eqscan_sample": _eqscan_run(system, starts[:n_scipy], settings, compile_s)}
     for method in ("lm", "newton") if bl.have_optimistix() else ():
         log(f"baselines: optimistix {method} under vmap ...")
         runs[f"optimistix_{method}"] = bl.optimistix_batched(
-            system, x0s, method, tol, settings.solve.max_iter, batch=pool_size or bl.OPTX_BATCH)
+            system, x0s, method, tol, settings.solve.max_iter, batch=batch)
     log(f"baselines: SciPy least_squares on {n_scipy} starts (2-point, exact Jacobian) ...")
     for name, jac in (("scipy_fd", False), ("scipy_jac", True)):
         runs[name] = bl.scipy_loop(system, x0s[:n_scipy], tol, jac)

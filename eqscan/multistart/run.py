@@ -58,7 +58,9 @@ class MultistartSettings:
                                doc="both: the rate axis runs over -hi..hi (2 count - 1 points "
                                    "when lo = 0, the mirror of the |omega| grid)")
     solve: BatchSettings = field(default_factory=BatchSettings)
-    chunk_size: int = setting(16384, lo=1, hi=1 << 26, doc="starts per checkpointed chunk")
+    chunk_size: int = setting(65536, lo=1, hi=1 << 26,
+                              doc="starts per checkpointed chunk (each chunk ends with the "
+                                  "pool's tail: larger chunks keep more lanes busy)")
     cluster_tol: float = setting(1e-4, lo=1e-12, hi=1.0,
                                  doc="same equilibrium: max |dX / X_SCALE| <= this")
     symmetric_tol: float = setting(0.05, lo=0.0, hi=10.0,
