@@ -8,7 +8,9 @@ output buffer and take the next start from a device-side queue (``16 * pool_size
 starts), so lanes stay busy. The host refills the queue and collects the records between
 calls (at most ``iters_per_call`` iterations each). Each lane's arithmetic depends on its
 own start only: the solver's small linear algebra and sums are unrolled, and ``f`` is
-evaluated in blocks of 32 lanes so that XLA compiles it for the same shapes. Results are
+evaluated in blocks of 32 lanes so that XLA compiles it for the same shapes. The busy
+lanes are packed into the first blocks and only those are evaluated, so the pool's tail
+(its queue empty, lanes falling idle) costs what its busy lanes need. Results are
 then bitwise the same whatever the pool size, ``iters_per_call`` or the chunking of the
 starts (tested; it rests on XLA compiling identical code for identical shapes).
 
@@ -234,10 +236,14 @@ def _iterate(lanes: _Lanes, scale, args, case_args, st: _Static, tl: _Tols) -> _
         fz = lambda z: st.f(z * scale, *args, *mine)
         return (*residual_and_jacobian(fz)(z), inside_at(z))
 
-    # f in blocks of _EVAL_BLOCK lanes, looped (>= 2 trips): XLA then compiles f for the
-    # same shapes whatever the pool size, so a matmul or a sum inside f rounds the same way.
-    jac_t, f_t, inside = lax.map(lambda zc: lane(*zc), (z_t, lanes.case),
-                                 batch_size=_EVAL_BLOCK)
+    # f in blocks of _EVAL_BLOCK lanes, looped: XLA then compiles f for the same shapes
+    # whatever the pool size, so a matmul or a sum inside f rounds the same way. The active
+    # lanes are packed to the front and only their blocks are evaluated, so a pool whose
+    # queue ran dry (its tail) costs what its busy lanes need.
+    order = jnp.argsort(~active, stable=True)
+    n_blocks = (jnp.sum(active) + _EVAL_BLOCK - 1) // _EVAL_BLOCK
+    packed = _in_blocks(lane, (z_t[order], lanes.case[order]), n_blocks)
+    jac_t, f_t, inside = jax.tree.map(lambda a: jnp.zeros_like(a).at[order].set(a), packed)
     finite = jnp.all(jnp.isfinite(f_t), axis=1) & jnp.all(jnp.isfinite(jac_t), axis=(1, 2))
     good = inside & finite
     cost_t = 0.5 * row_dot(f_t, f_t)
@@ -279,6 +285,22 @@ def _iterate(lanes: _Lanes, scale, args, case_args, st: _Static, tl: _Tols) -> _
     new = _Lanes(z, cost, res, g, it, bad, s, res_mark, lanes.case, m)
     keep = lambda a, b: jnp.where(active.reshape(active.shape + (1,) * (a.ndim - 1)), a, b)
     return jax.tree.map(keep, new, lanes)
+
+
+def _in_blocks(fn: Callable, xs: tuple, n_blocks) -> tuple:
+    """``vmap(fn)`` over the first ``n_blocks`` blocks of :data:`_EVAL_BLOCK` rows of
+    ``xs``, one block a loop trip (the rows after them come back as zeros, False)."""
+    b = _EVAL_BLOCK
+    shapes = jax.eval_shape(jax.vmap(fn), *(x[:b] for x in xs))
+    # zeros_like: under shard_map the buffers then vary over the devices as the rows do
+    out = jax.tree.map(lambda s: jnp.zeros_like(xs[0], s.dtype, xs[0].shape[:1] + s.shape[1:]),
+                       shapes)
+
+    def block(i, out):
+        got = jax.vmap(fn)(*(lax.dynamic_slice_in_dim(x, i * b, b) for x in xs))
+        return jax.tree.map(lambda o, g: lax.dynamic_update_slice_in_dim(o, g, i * b, 0),
+                            out, got)
+    return lax.fori_loop(0, n_blocks, block, out)
 
 
 class _Pool(NamedTuple):
