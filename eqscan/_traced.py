@@ -26,6 +26,7 @@ import hashlib
 import importlib.util
 import os
 import pickle
+import threading
 from collections.abc import Callable, Hashable
 from pathlib import Path
 
@@ -46,6 +47,17 @@ def source_hash() -> str:
     return h.hexdigest()
 
 
+def qualified_name(fn) -> str | None:
+    """``module.qualname`` of a module-level function of eqscan (the same in every process,
+    its code covered by :func:`source_hash`), else None (a lambda, a closure, a partial, a
+    function outside eqscan): what may stand for a function in a ``key``."""
+    qualname, module = getattr(fn, "__qualname__", None), getattr(fn, "__module__", None)
+    if (not qualname or not module or "<" in qualname
+            or not (module == "eqscan" or module.startswith("eqscan."))):
+        return None
+    return f"{module}.{qualname}"
+
+
 def _directory() -> Path | None:
     base = jax.config.jax_compilation_cache_dir
     return Path(base) / _SUBDIR if base else None
@@ -64,6 +76,7 @@ def persistent_jit(fn: Callable, name: str, key: tuple[Hashable, ...] | None) ->
     if key is None or importlib.util.find_spec("flatbuffers") is None:  # jax.export needs it
         return jitted
     loaded: dict[tuple, Callable] = {}
+    lock = threading.Lock()         # host threads (one lane pool each) may call it at once
 
     def call(*args):
         directory = _directory()
@@ -71,9 +84,14 @@ def persistent_jit(fn: Callable, name: str, key: tuple[Hashable, ...] | None) ->
             return jitted(*args)
         leaves, in_tree = jax.tree_util.tree_flatten(args)
         sig = (in_tree, _signature(leaves))
-        if sig not in loaded:
-            loaded[sig] = _load_or_export(jitted, directory, name, key, in_tree, leaves)
+        with lock:
+            if sig not in loaded:
+                loaded[sig] = _load_or_export(jitted, directory, name, key, in_tree, leaves)
         flat_call, out_tree = loaded[sig]
+        # all on the device, committed: the jitted call of an exported module is compiled
+        # again for every new mix of committed and uncommitted arguments (measured: a lane
+        # pool fed its own outputs compiled twice)
+        leaves = jax.device_put(leaves, jax.config.jax_default_device or jax.devices()[0])
         return jax.tree_util.tree_unflatten(out_tree, flat_call(*leaves))
 
     call.jitted = jitted            # the plain jit, for lower()/cost analysis

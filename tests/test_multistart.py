@@ -295,3 +295,32 @@ def test_a_systems_own_case_arguments_give_its_residual(aero, aircraft):
                                    rtol=1e-14, atol=1e-14)
     assert not np.allclose(systems[0].residual(X, *systems[0].case_residual_args),
                            systems[1].residual(X, *systems[1].case_residual_args))
+
+
+def test_the_f16_lane_pool_is_kept_traced_and_gives_the_bits_of_jit(aero, aircraft, tmp_path,
+                                                                     monkeypatch):
+    """The pool of the F-16 residual (module-level functions) is stored as a traced module
+    (``eqscan._traced``): a second "process" (a fresh wrapper) loads it without tracing,
+    and both give per start the bits of the plain jitted pool (no trace directory)."""
+    from eqscan import _traced
+    from eqscan.solve import batched
+
+    system = aircraft_system(aero, aircraft, (0, 0, 0), SMALL)
+    x0 = system.to_unknowns(SMALL.starts()[:150])
+    solve = lambda: system.solve(x0, SOLVE)
+    monkeypatch.setattr(_traced, "_directory", lambda: None)
+    batched._pool_step.cache_clear()
+    plain = solve()
+    monkeypatch.setattr(_traced, "_directory", lambda: tmp_path / "eqscan_traced")
+    exports, export = [], _traced._export
+    monkeypatch.setattr(_traced, "_export", lambda *a: exports.append(1) or export(*a))
+    runs = []
+    for _ in range(2):                       # export and store, then load in a new wrapper
+        batched._pool_step.cache_clear()
+        runs.append(solve())
+    assert len(exports) == 1                 # traced once: the second wrapper loaded it
+    assert len(list((tmp_path / "eqscan_traced").glob("solve_pool-*.bin"))) == 1
+    assert np.any(plain.status == Status.CONVERGED)
+    for r in runs:
+        for name in ("x", "status", "iterations", "residual_norm"):
+            np.testing.assert_array_equal(getattr(r, name), getattr(plain, name))

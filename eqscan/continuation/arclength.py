@@ -28,7 +28,7 @@ import numpy as np
 
 import eqscan  # noqa: F401  (float64)
 from eqscan._cache import cached
-from eqscan._traced import persistent_jit
+from eqscan._traced import persistent_jit, qualified_name
 from eqscan.continuation.branch import (STEP_STATUS_MEANING, Branch, EndStatus, SpecialPoint,
                                         StepStatus)
 from eqscan.continuation.settings import ContinuationSettings
@@ -122,23 +122,12 @@ def _solve_point_impl(f, eig_fn, z_guess, border, target, fix_lam, t_ref, x_scal
 _solve_point = jax.jit(_solve_point_impl, static_argnames=("f", "eig_fn"))
 
 
-def _qualified_name(fn) -> str | None:
-    """``module.qualname`` of a module-level function of eqscan (the same in every process,
-    its code covered by the source hash of :mod:`eqscan._traced`), else None (a lambda, a
-    closure, a partial, a function outside eqscan)."""
-    qualname, module = getattr(fn, "__qualname__", None), getattr(fn, "__module__", None)
-    if (not qualname or not module or "<" in qualname
-            or not (module == "eqscan" or module.startswith("eqscan."))):
-        return None
-    return f"{module}.{qualname}"
-
-
 def corrector(f, eig_fn) -> Callable:
     """The jitted corrector of ``(f, eig_fn)``, called with the arguments of
     :func:`_solve_point` after those two. For module-level functions (everything else in
     ``args``) it is kept traced across processes (:func:`eqscan._traced.persistent_jit`,
     keyed by their names): a warm run does not trace the model again."""
-    names = (_qualified_name(f), None if eig_fn is None else _qualified_name(eig_fn))
+    names = (qualified_name(f), None if eig_fn is None else qualified_name(eig_fn))
     if names[0] is None or (eig_fn is not None and names[1] is None):
         return functools.partial(_solve_point, f, eig_fn)
     return cached("continuation.corrector", names, lambda: persistent_jit(

@@ -18,7 +18,8 @@ On the CPU one pool keeps about one core busy (XLA:CPU runs the pool's small ker
 after another), so an (N, n) array of starts is cut into ``threads`` contiguous shares,
 each solved by its own pool from its own host thread (the compiled step is shared; JAX
 releases the interpreter while it runs); by the property above the results are bitwise
-those of one pool. A process that shares its cores (a pytest-xdist worker, a Ray task of
+those of one pool. For a module-level residual (the F-16 problems) the step is kept
+traced across processes (:func:`eqscan._traced.persistent_jit`). A process that shares its cores (a pytest-xdist worker, a Ray task of
 ``num_cpus`` cores) sets ``$EQSCAN_SOLVE_THREADS`` to its share, so that the threads do not
 outnumber the cores.
 
@@ -49,6 +50,7 @@ import numpy as np
 from jax import lax
 
 from eqscan._settings import ConfigError, check_settings, setting
+from eqscan._traced import persistent_jit, qualified_name
 from eqscan.solve.newton import (armijo_accepts, backtrack, check_square, cho_solve_small,
                                  lu_solve_small, normal_equations, residual_and_jacobian,
                                  row_dot, stationary)
@@ -365,6 +367,19 @@ def _advance_impl(lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n
 _advance = jax.jit(_advance_impl, static_argnames="st", donate_argnums=(0, 1))
 
 
+@functools.lru_cache(maxsize=64)
+def _pool_step(st: _Static) -> Callable:
+    """The compiled pool step for ``st``: for a module-level residual and range test
+    (the F-16 problems) kept traced across processes (:func:`eqscan._traced.persistent_jit`,
+    keyed by their names and the method: everything else is argument data), so a warm run
+    does not trace the model again; else :data:`_advance` (lanes donated)."""
+    names = tuple(qualified_name(fn) for fn in (st.f, st.in_range) if fn is not None)
+    if None in names:
+        return functools.partial(_advance, st=st)
+    return persistent_jit(functools.partial(_advance_impl, st=st), "solve_pool",
+                          (*names, st.method))
+
+
 # --------------------------------------------------------------------------- host driver
 def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSettings(),
                 in_range: Callable | None = None, x_scale=None,
@@ -469,7 +484,7 @@ def _drive(rounds: Generator[tuple, _Pool, BatchResult]) -> BatchResult:
     call = next(rounds)
     while True:
         try:
-            call = rounds.send(_advance(*call))
+            call = rounds.send(_pool_step(call[-1])(*call[:-1]))
         except StopIteration as finished:
             return finished.value
 
