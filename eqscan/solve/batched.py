@@ -19,9 +19,9 @@ after another), so an (N, n) array of starts is cut into ``threads`` contiguous 
 each solved by its own pool from its own host thread (the compiled step is shared; JAX
 releases the interpreter while it runs); by the property above the results are bitwise
 those of one pool. For a module-level residual (the F-16 problems) the step is kept
-traced across processes (:func:`eqscan._traced.persistent_jit`). A process that shares its cores (a pytest-xdist worker, a Ray task of
-``num_cpus`` cores) sets ``$EQSCAN_SOLVE_THREADS`` to its share, so that the threads do not
-outnumber the cores.
+traced across processes (:func:`eqscan._traced.persistent_jit`). A process that shares
+its cores (a pytest-xdist worker, a Ray task of ``num_cpus`` cores) sets
+``$EQSCAN_SOLVE_THREADS`` to its share, so that the threads do not outnumber the cores.
 
 One *iteration* is one evaluation of ``f`` and its Jacobian at a trial point; rejected
 trials count. Methods:
