@@ -297,6 +297,7 @@ def test_a_systems_own_case_arguments_give_its_residual(aero, aircraft):
                            systems[1].residual(X, *systems[1].case_residual_args))
 
 
+@pytest.mark.slow          # two compilations of the F-16 pool (≈ 30 s)
 def test_the_f16_lane_pool_is_kept_traced_and_gives_the_bits_of_jit(aero, aircraft, tmp_path,
                                                                      monkeypatch):
     """The pool of the F-16 residual (module-level functions) is stored as a traced module
