@@ -34,7 +34,7 @@ from eqscan.bench.timing import repeat
 from eqscan.multistart import equilibrium as meq
 from eqscan.multistart import run as ms
 from eqscan.multistart.starts import MultistartGrid, sobol_starts
-from eqscan.solve.batched import BatchSettings, thread_shares
+from eqscan.solve.batched import BatchSettings, n_shares, share_bounds, thread_shares
 from eqscan.solve.status import Status
 
 GROUPS = ("A", "mu", "Ix", "Iy", "Iz", "Ixz", "h", "k2", "k5", "x_cg")
@@ -69,7 +69,7 @@ def lane_occupancy(iterations: np.ndarray, settings: ms.MultistartSettings) -> f
     span, width = 0, 1
     for lo in range(0, busy.size, m):
         chunk = busy[lo:lo + m]
-        shares = thread_shares(np.zeros((chunk.size, 1)), settings.solve)
+        shares = share_bounds(chunk.size, n_shares(chunk.size, settings.solve))
         width = max(width, len(shares))
         span += max(_makespan(chunk[a:b], c) for a, b in shares)
     return float(busy.sum() / (c * width * span)) if span else 1.0

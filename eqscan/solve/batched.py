@@ -459,8 +459,13 @@ def thread_shares(x0, settings: BatchSettings) -> list[tuple[int, int]]:
     pools' worth of starts; one share for fewer starts or lazily read chunks."""
     if not isinstance(x0, (np.ndarray, jax.Array)) or np.ndim(x0) != 2:
         return [(0, -1)]
-    k = min(host_threads(settings), np.shape(x0)[0] // (2 * settings.pool_size))
-    return share_bounds(np.shape(x0)[0], max(k, 1))
+    return share_bounds(np.shape(x0)[0], n_shares(np.shape(x0)[0], settings))
+
+
+def n_shares(n_starts: int, settings: BatchSettings) -> int:
+    """How many shares :func:`thread_shares` cuts ``n_starts`` starts into: one per
+    :func:`host_threads` pool, each at least two pools' worth (at least one share)."""
+    return max(min(host_threads(settings), n_starts // (2 * settings.pool_size)), 1)
 
 
 def _summed_progress(progress, n_shares: int, total: int):
