@@ -58,6 +58,17 @@ def qualified_name(fn) -> str | None:
     return f"{module}.{qualname}"
 
 
+def jit_of(impl: Callable, name: str, *fns: Callable) -> Callable:
+    """``jax.jit(partial(impl, *fns))``, kept traced across processes (:func:`persistent_jit`,
+    keyed by the functions' :func:`qualified_name`) when every one of ``fns`` is a
+    module-level function of eqscan and everything else ``impl`` needs is argument data."""
+    names = tuple(qualified_name(fn) for fn in fns)
+    partial = functools.partial(impl, *fns)
+    if None in names:
+        return jax.jit(partial)
+    return persistent_jit(partial, name, names)
+
+
 def _directory() -> Path | None:
     base = jax.config.jax_compilation_cache_dir
     return Path(base) / _SUBDIR if base else None

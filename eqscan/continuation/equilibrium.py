@@ -45,6 +45,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import jax
@@ -52,6 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from eqscan._settings import ConfigError, check_settings, setting
+from eqscan._traced import jit_of, persistent_jit
 from eqscan.continuation.aircraft_parameters import (CONTROLS, PARAMETERS, THETA_INDEX,
                                                      V_E_SCALE_MPS, ParameterSpec, air,
                                                      check_range, controls_of, parameter_spec,
@@ -262,12 +264,18 @@ def _eigenvalues_thrust(x, lam, c: _Ctx):
     return _complete_eigenvalues(c.aero, P, lef_s, inv_t, x, u, C_T) / x[0]
 
 
-_thrust_coefficient_jit = jax.jit(_thrust_coefficient_speed)
+_thrust_coefficient_jit = persistent_jit(_thrust_coefficient_speed,
+                                         "continuation_thrust_coefficient", ())
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _max_residual(f, x, lam, c):
+def _max_residual_impl(f, x, lam, c):
     return jnp.max(jnp.abs(f(x, lam, c)))
+
+
+@functools.lru_cache(maxsize=None)
+def _max_residual(f) -> Callable:
+    """The jitted max |f(x, λ, c)| of the residual ``f`` (kept traced for eqscan's own)."""
+    return jit_of(_max_residual_impl, "continuation_max_residual", f)
 
 
 # ------------------------------------------------------------------ results
@@ -592,7 +600,7 @@ def _formulation(pb: EquilibriumProblem, start: EquilibriumStart,
 
 def check_start(form: _Formulation, s: EquilibriumContinuationSettings, what: str) -> float:
     """max |f| at the start; a ConfigError naming it when above ``start_residual_max``."""
-    r = float(_max_residual(form.f, _f64(form.x0), _f64(form.lam0), form.ctx))
+    r = float(_max_residual(form.f)(_f64(form.x0), _f64(form.lam0), form.ctx))
     if not r <= s.start_residual_max:
         raise ConfigError(f"{what}: not an equilibrium, max |f| = {r:.3g} > "
                           f"continuation.start_residual_max = {s.start_residual_max:g} "

@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._traced import persistent_jit
 from eqscan.model.aero import AeroModel
 from eqscan.model.aircraft import Aircraft, NondimParams
 from eqscan.model.aircraft import FT_M
@@ -130,7 +131,9 @@ def residual_case(X, aero: AeroModel, case: CaseParams):
     return residual(X, TrimProblem(aero, case.P, case.controls_deg, case.C_T))
 
 
-_complete_rhs_batch = jax.jit(jax.vmap(complete_rhs, in_axes=(0, None)))
+# module-level kernels of argument data only: kept traced across processes (key = ())
+_complete_rhs_batch = persistent_jit(jax.vmap(complete_rhs, in_axes=(0, None)),
+                                     "multistart_complete_rhs", ())
 
 
 def complete_rhs_rows(X, pb: TrimProblem) -> np.ndarray:
@@ -215,7 +218,8 @@ def _jacobian_at_own_speed(aero, P, x, controls_deg, C_T):
     return jax.jacfwd(lambda y: rhs(aero, P, y, u, C_T))(x)
 
 
-_jacobians = jax.jit(jax.vmap(_jacobian_at_own_speed, in_axes=(None, 0, 0, None, 0)))
+_jacobians = persistent_jit(jax.vmap(_jacobian_at_own_speed, in_axes=(None, 0, 0, None, 0)),
+                            "multistart_jacobians", ())
 
 
 def eigenvalues(aero: AeroModel, aircraft: Aircraft, X, controls_deg, thrust_N: float,
