@@ -22,7 +22,17 @@ def plot_all(h5_path, out_dir=None, workers: int | None = 1) -> list[Path]:
     ``workers`` processes (:func:`eqscan.plot.parallel.run_jobs`; None: one per CPU)."""
     h5_path = Path(h5_path)
     out_dir = Path(out_dir) if out_dir else h5_path.with_name(h5_path.stem + "_figures")
-    return run_jobs(figure_jobs(h5_path, out_dir), workers)
+    jobs = figure_jobs(h5_path, out_dir)
+    return run_jobs(jobs, workers, first=long_jobs(jobs))
+
+
+_LONG = (plot_multistart, plot_fig2)     # ≈ 1.1–1.4 s each, the other figures ≈ 0.5–0.6 s
+
+
+def long_jobs(jobs: list[tuple]) -> list[int]:
+    """Indices of the jobs that draw the figures known to take longest (the multistart's
+    basins, all branches in C_W), for the workers to start with."""
+    return [i for i, (fn, _) in enumerate(jobs) if getattr(fn, "func", fn) in _LONG]
 
 
 def figure_jobs(h5_path: Path, out_dir: Path) -> list[tuple]:

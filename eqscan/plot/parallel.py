@@ -64,9 +64,12 @@ def _call(job: tuple[Callable, tuple], cwd: str | None = None) -> Path:
     return fn(*args)
 
 
-def run_jobs(jobs: Sequence[tuple[Callable, tuple]], workers: int | None = None) -> list[Path]:
+def run_jobs(jobs: Sequence[tuple[Callable, tuple]], workers: int | None = None,
+             first: Sequence[int] = ()) -> list[Path]:
     """``[fn(*args) for fn, args in jobs]``, in order, over ``workers`` processes
-    (default :func:`default_workers`); in this process when there is one worker or job."""
+    (default :func:`default_workers`); in this process when there is one worker or job.
+    The workers start on the jobs ``first`` (indices: the long ones, so that no worker
+    draws a long figure at the end while the others wait), then on the rest in order."""
     workers = default_workers() if workers is None else workers
     workers = min(workers, len(jobs))
     if workers <= 1:
@@ -75,7 +78,9 @@ def run_jobs(jobs: Sequence[tuple[Callable, tuple]], workers: int | None = None)
     try:
         with ProcessPoolExecutor(workers, mp_context=_context(),
                                  initializer=_ignore_sigint) as pool:
-            return list(pool.map(_call, jobs, [cwd] * len(jobs)))
+            order = list(dict.fromkeys([*first, *range(len(jobs))]))
+            futures = {i: pool.submit(_call, jobs[i], cwd) for i in order}
+            return [futures[i].result() for i in range(len(jobs))]
     except BrokenProcessPool as exc:     # a worker could not start or died: draw them here
         log.warning("figure workers failed (%s); drawing the figures in this process", exc)
         return [_call(job) for job in jobs]
