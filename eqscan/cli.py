@@ -48,10 +48,13 @@ def _default_out(config_path: str) -> Path:
 
 
 def _cmd_run(args, stages=None) -> int:
+    import time
+
     from eqscan.timings import Timings, process_age_s
-    timings = Timings()
+    age = process_age_s()
+    timings = Timings(origin=time.perf_counter() - age)     # start_s from the process start
     with timings.phase("imports + configuration") as p:
-        p.wall_s = process_age_s()      # the interpreter's start and `import eqscan.cli`
+        p.wall_s, p.start_s = age, 0.0  # the interpreter's start and `import eqscan.cli`
         from eqscan.study import run_study
         config, tree, origin = _load(args)
     if stages == ("scan", "continuation"):     # eqscan continue: scan only for scan seeds

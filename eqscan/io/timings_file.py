@@ -1,8 +1,10 @@
 """The ``/timings`` group of a result file: the wall time of every phase of the run.
 
 One row per phase (``row`` dimension) with the columns of :data:`eqscan.timings.COLUMNS`
-(``phase`` name, ``wall_s``, ``trace_s``, ``lower_s``, ``compile_s`` in s; ``cache_hits``,
-``cache_misses``), an :func:`~eqscan.io.hdf5.write_table` table, so
+(``phase`` name, ``wall_s``, ``start_s``, ``trace_s``, ``lower_s``, ``compile_s`` in s;
+``cache_hits``, ``cache_misses``) and the attribute ``total_wall_s`` (the end of the
+phase that ended last: phases that overlap or nest count once), an
+:func:`~eqscan.io.hdf5.write_table` table, so
 ``xarray.open_dataset(path, group="timings", engine="h5netcdf")`` opens it. The study
 writes the phases up to the file itself; ``eqscan run`` draws the figures from the written
 file and then stores the complete table again with :func:`replace_timings` (an atomic
@@ -32,8 +34,10 @@ def write_timings(root: h5py.Group, columns: Mapping[str, Sequence],
     table = {"phase": (np.asarray(columns["phase"], dtype=str), "1", "phase of the run")}
     for name, units, long_name in described:
         table[name] = (np.asarray(columns[name]), units, long_name)
-    return write_table(root, GROUP, table, attrs={"total_wall_s": float(np.sum(
-        columns["wall_s"]))})
+    ends = np.asarray(columns["wall_s"], float) + np.asarray(columns.get(
+        "start_s", np.zeros(len(columns["wall_s"]))), float)
+    return write_table(root, GROUP, table,
+                       attrs={"total_wall_s": float(ends.max(initial=0.0))})
 
 
 def read_timings(path_or_group) -> dict[str, np.ndarray]:

@@ -36,6 +36,7 @@ trials count. Methods:
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import functools
 import os
@@ -418,8 +419,10 @@ def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
         return _drive(pool_rounds(f, x0[lo:hi], args, **options, progress=progress(j),
                                   case=None if case is None else case[lo:hi]))
 
+    contexts = [contextvars.copy_context() for _ in bounds]   # the caller's timing phase
     with ThreadPoolExecutor(len(bounds), thread_name_prefix="eqscan-pool") as ex:
-        results = list(ex.map(share, range(len(bounds)), *zip(*bounds)))
+        results = list(ex.map(lambda ctx, *a: ctx.run(share, *a), contexts,
+                              range(len(bounds)), *zip(*bounds)))
     return BatchResult(*(np.concatenate([getattr(r, name) for r in results])
                          for name in ("x", "status", "iterations", "residual_norm")))
 
