@@ -34,10 +34,15 @@ SAME_PROGRAM = {"xla_disable_hlo_passes": "spmd-cleanup"}
 
 @dataclasses.dataclass(frozen=True)
 class ExecutionSettings:
-    """Settings of ``[execution]``: how many local devices the stages use."""
+    """Settings of ``[execution]``: how many local devices the stages use, and whether the
+    multistart runs beside the scan and continuation (neither changes a result)."""
 
     devices: int | str = setting("auto", doc='"auto": every device jax.devices() lists; '
                                              'N: the first N (1: no device parallelism)')
+    overlap: bool = setting(True, doc="compute the multistart in a second host thread while "
+                                      "the scan and continuation run, when the units are "
+                                      "computed here (same results; false: one stage after "
+                                      "the other)")
 
     def __post_init__(self):
         check_settings(self, "execution.")

@@ -1,7 +1,8 @@
 """Throttled progress lines for long runs: ``scan: 12/40 chunks  3.1 chunk/s  ETA 9 s``.
 
 On a terminal (the stream is a TTY) the line is redrawn in place (``\\r``) and ends with
-one newline; in a log file or pipe each update is its own line; in a Jupyter notebook
+one newline, unless two stages report at once (the multistart beside the scan,
+:mod:`eqscan.background`): then, as in a log file or pipe, each update is its own line; in a Jupyter notebook
 with tqdm installed a ``tqdm.auto`` bar is shown instead. Lives outside the numerical
 core; other modules take a plain ``progress(done, total)`` callback, which
 :meth:`Progress.as_callback` provides.
@@ -10,7 +11,9 @@ core; other modules take a plain ``progress(done, total)`` callback, which
 from __future__ import annotations
 
 import sys
+import threading
 import time
+import weakref
 from collections.abc import Callable
 from typing import TextIO
 
@@ -60,6 +63,11 @@ def format_rate(per_second: float, unit: str) -> str:
     return f"{1.0 / per_second:.1f} s/{one}"
 
 
+_LIVE: weakref.WeakSet = weakref.WeakSet()       # reporting and not yet closed
+_LOCK = threading.Lock()
+_REDRAWN: list = [None]     # the Progress whose redrawn terminal line is open
+
+
 class Progress:
     """Progress of ``total`` items, printed at most once per ``min_interval_s`` (and always last).
 
@@ -83,6 +91,8 @@ class Progress:
         self._tty = bool(isatty and isatty())
         self._open_line = False  # a redrawn TTY line waits for its newline
         self._bar = None if quiet else _notebook_bar(self.total, label, unit)
+        if not quiet:
+            _LIVE.add(self)
 
     # -- reporting
     def update(self, n: int = 1) -> None:
@@ -136,26 +146,40 @@ class Progress:
             self._last_print, self._printed_n = now, self.n
 
     def _write(self, line: str, last: bool) -> None:
-        """A new line per update, or on a TTY the current line redrawn (\\r, clear to end)."""
-        if self._tty:
-            self.stream.write("\r" + line + "\x1b[K" + ("\n" if last else ""))
-            self._open_line = not last
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
+        """A new line per update, or on a TTY the current line redrawn (\\r, clear to end)
+        while no other progress reports."""
+        with _LOCK:
+            if self._tty and len(_LIVE) <= 1:
+                self.stream.write("\r" + line + "\x1b[K" + ("\n" if last else ""))
+                self._open_line = not last
+                _REDRAWN[0] = self if self._open_line else None
+            else:
+                _end_redrawn_line()
+                self.stream.write(line + "\n")
+            self.stream.flush()
 
     def close(self) -> None:
         """Print the final state if it has not been printed yet (and end a redrawn line)."""
         self._maybe_print(force=True)
         if self._bar is not None:
             self._bar.close()
-        if self._open_line:
-            self.stream.write("\n")
-            self.stream.flush()
-            self._open_line = False
+        with _LOCK:
+            if _REDRAWN[0] is self:
+                _end_redrawn_line()
+            _LIVE.discard(self)
 
     def __enter__(self) -> Progress:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _end_redrawn_line() -> None:
+    """End the open redrawn line, if any (its last state stays on the terminal)."""
+    p = _REDRAWN[0]
+    if p is not None and p._open_line:
+        p.stream.write("\n")
+        p.stream.flush()
+        p._open_line = False
+    _REDRAWN[0] = None

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import sys
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from eqscan._cache import cached, fit_key
+from eqscan.background import Background
 from eqscan._devices import ExecutionSettings, local_devices
 from eqscan._settings import settings_to_dict
 from eqscan.config.loader import _field_at, build_config, config_to_toml, sweep_points
@@ -263,17 +265,31 @@ def run_multistart_stage(cases: list[Case], branches: list | dict | None, store:
                          resume: bool, quiet: bool, aero_cache: dict,
                          timings: Timings | None = None, *, execution: Execution | None = None
                          ) -> tuple[CaseMultistart, ...] | None:
-    """The 6-D multistart for every case (control vector of every sweep point), all cases
-    that can share one lane pool in one job (:mod:`eqscan.multistart_stage`), checkpointed
-    per chunk of starts, classified, completed (deflation when enabled, the completeness
-    report: :func:`~eqscan.multistart.augment.augment`) and cross-checked against this run's
+    """The 6-D multistart for every case (control vector of every sweep point):
+    :func:`compute_multistart_stage`, then :func:`crosscheck_multistart` against this run's
     branches of the same case. A ``--shard`` run computes its share of the chunks and
     returns None."""
+    computed = compute_multistart_stage(cases, store, resume, quiet, aero_cache, timings,
+                                        execution=execution)
+    return None if computed is None else crosscheck_multistart(cases, computed, branches,
+                                                               timings)
+
+
+def compute_multistart_stage(cases: list[Case], store: ChunkStore, resume: bool, quiet: bool,
+                             aero_cache: dict, timings: Timings | None = None, *,
+                             execution: Execution | None = None, stop=None
+                             ) -> list[tuple] | None:
+    """The multistart's chunks and their classification, ``[(group, finished results)]``:
+    all cases that can share one lane pool in one job (:mod:`eqscan.multistart_stage`),
+    checkpointed per chunk of starts, classified and completed (deflation when enabled,
+    the completeness report: :func:`~eqscan.multistart.augment.augment`). A ``--shard`` run
+    computes its share of the chunks and returns None; ``stop`` (an event) ends the run
+    between chunks (:func:`~eqscan.io.checkpoint.run_chunks`)."""
     timings, execution = timings or Timings(), execution or Execution()
-    out = []
-    several = sum(len(c.config.controls.vectors()) for c in cases) > 1   # labels carry "c<i>-"
+    several = _several_controls(cases)
     groups = multistart_groups([c.config for c in cases], lambda c: _aero_for(c, aero_cache)[1],
                                lambda c: local_devices(c.execution.devices))
+    out = []
     for g, group in enumerate(groups):
         job = group.job
         tables, _ = _aero_for(group.configs[0], aero_cache)
@@ -285,19 +301,35 @@ def run_multistart_stage(cases: list[Case], branches: list | dict | None, store:
                                     job)
             blocks = run_chunks(stage, job.n_blocks, units, store, resume, prog,
                                 executor=execution.executor,
-                                only=execution.take(stage, job.n_blocks))
+                                only=execution.take(stage, job.n_blocks), stop=stop)
             prog.close()
         if execution.share is not None:
             continue
         with timings.phase("multistart clustering + stability"):
-            finished = [augment(job.job, r, j) for j, r in enumerate(job.finish(blocks))]
+            out.append((group, [augment(job.job, r, j) for j, r in enumerate(job.finish(blocks))]))
+    return None if execution.share is not None else out
+
+
+def crosscheck_multistart(cases: list[Case], computed: list[tuple], branches: list | dict | None,
+                          timings: Timings | None = None) -> tuple[CaseMultistart, ...]:
+    """Each case of :func:`compute_multistart_stage`'s groups cross-checked against the
+    branches of the same case (none: no cross-check), with the continuation's equilibria
+    noted in its completeness report."""
+    timings, several, out = timings or Timings(), _several_controls(cases), []
+    for group, finished in computed:
         for j, (index, config, u, result) in enumerate(zip(group.indices, group.configs,
                                                            group.controls, finished)):
             with timings.phase("multistart cross-check"):
                 check = crosscheck_case(result, branches, index, several, group.aero, config, u)
-            note_continuation(result, check, job.job.systems[j], config.multistart.cluster_tol)
+            note_continuation(result, check, group.job.job.systems[j],
+                              config.multistart.cluster_tol)
             out.append(CaseMultistart(index, result, check))
-    return None if execution.share is not None else tuple(sorted(out, key=lambda c: c.index))
+    return tuple(sorted(out, key=lambda c: c.index))
+
+
+def _several_controls(cases: list[Case]) -> bool:
+    """Whether the study has more than one control vector (labels then carry "c<i>-")."""
+    return sum(len(c.config.controls.vectors()) for c in cases) > 1
 
 
 def crosscheck_case(result, branches, index, prefixed, aero, config, u):
@@ -434,7 +466,7 @@ def _run_locked(config: StudyConfig, out_path: Path, *, stages: tuple[str, ...] 
         raise OutputError(f"{out_path}: writing the result failed ({exc}); the finished "
                           f"chunks are kept, free space and rerun with --resume") from None
     store.remove()
-    log.info("wrote %s (%.1f s)", out_path, sum(p.wall_s for p in timings.phases))
+    log.info("wrote %s (%.1f s)", out_path, timings.total_s())
     return out_path
 
 
@@ -453,30 +485,24 @@ def _run_stages(run: _Run, sweeps, seeds, branches_file) -> StudyResult:
         with timings.phase("continuation preflight"):
             preflighted = preflight(runs, _problem_for(config, run.aero_cache),
                                     config.controls.vectors()[0])
-    scan = (run_scan_stage(run.cases, run.store, run.resume, run.quiet, run.aero_cache,
-                           sweeps, timings, execution=run.execution) if "scan" in stages else None)
-    if scan is not None:
-        log.info("scan: %d equilibria", len(scan.equilibria["root"]))
-    branches, seed_list = None, []
-    if "continuation" in stages:
-        seed_table = scan if scan is not None else _read_seeds(seeds)
-        seed_list = _seed_list(run.cases, seed_table) if seed_table is not None else []
-        with timings.phase("continuation"):
-            branches = (run_continuation_stage(run.cases, seed_table, run.quiet, run.aero_cache)
-                        if paper_stage else [])
-            early = [r for r in runs if not needs_this_run(r[1], "multistart")]
-            branches += run_parameter_stage(early, preflighted, run.cases, seed_list, branches,
-                                            None, run.quiet, run.aero_cache)
-        log.info("continuation: %d branches", len(branches))
+    beside = _multistart_beside(run)
+    try:
+        scan, branches, seed_list = _scan_and_continuation(run, sweeps, seeds, runs, preflighted,
+                                                           paper_stage)
+    except BaseException:
+        if beside is not None:
+            _stop_beside(beside, run.quiet)
+        raise
     multistart: tuple[CaseMultistart, ...] = ()
     if "multistart" in stages:
         reference = branches or None
         if reference is None and branches_file is not None:
             with reading(branches_file):
                 reference = branches_from_file(branches_file)
-        multistart = run_multistart_stage(run.cases, reference, run.store, run.resume,
-                                          run.quiet, run.aero_cache, timings,
-                                          execution=run.execution)
+        multistart = (run_multistart_stage(run.cases, reference, run.store, run.resume,
+                                           run.quiet, run.aero_cache, timings,
+                                           execution=run.execution) if beside is None else
+                      crosscheck_multistart(run.cases, beside.result(), reference, timings))
         log.info("multistart: %d case(s)", len(multistart))
     if "continuation" in stages:
         late = [r for r in runs if needs_this_run(r[1], "multistart")]
@@ -493,6 +519,50 @@ def _run_stages(run: _Run, sweeps, seeds, branches_file) -> StudyResult:
     return StudyResult(scan, None if branches is None else Branches(tuple(branches),
                                                                      config.continuation),
                        multistart, certify)
+
+
+def _scan_and_continuation(run: _Run, sweeps, seeds, runs, preflighted, paper_stage):
+    """(scan, branches, seed list) of the scan stage and the continuations that need no
+    multistart (None, None, [] for the stages not run)."""
+    scan = (run_scan_stage(run.cases, run.store, run.resume, run.quiet, run.aero_cache,
+                           sweeps, run.timings, execution=run.execution)
+            if "scan" in run.stages else None)
+    if scan is not None:
+        log.info("scan: %d equilibria", len(scan.equilibria["root"]))
+    branches, seed_list = None, []
+    if "continuation" in run.stages:
+        seed_table = scan if scan is not None else _read_seeds(seeds)
+        seed_list = _seed_list(run.cases, seed_table) if seed_table is not None else []
+        with run.timings.phase("continuation"):
+            branches = (run_continuation_stage(run.cases, seed_table, run.quiet, run.aero_cache)
+                        if paper_stage else [])
+            early = [r for r in runs if not needs_this_run(r[1], "multistart")]
+            branches += run_parameter_stage(early, preflighted, run.cases, seed_list, branches,
+                                            None, run.quiet, run.aero_cache)
+        log.info("continuation: %d branches", len(branches))
+    return scan, branches, seed_list
+
+
+def _multistart_beside(run: _Run) -> Background | None:
+    """The multistart's chunks and clustering started in a second host thread
+    (:mod:`eqscan.background`), when ``[execution] overlap`` is on, the units are computed
+    in this process and a scan or continuation runs meanwhile; else None."""
+    if not (run.config.execution.overlap and "multistart" in run.stages
+            and {"scan", "continuation"} & set(run.stages)
+            and isinstance(run.execution.executor, LocalExecutor)):
+        return None
+    return Background(lambda stop: compute_multistart_stage(
+        run.cases, run.store, run.resume, run.quiet, run.aero_cache, run.timings,
+        execution=run.execution, stop=stop), "eqscan-multistart")
+
+
+def _stop_beside(beside: Background, quiet: bool) -> None:
+    """Stop the multistart beside a stage that failed: it finishes and saves the chunk it
+    computes (said on stderr, since that can take a while), then stops."""
+    if beside.running() and not quiet:
+        print("eqscan: stopping the multistart after its current chunk (finished chunks "
+              "are kept)", file=sys.stderr)
+    beside.cancel()
 
 
 def _read_seeds(seeds) -> Seeds | None:

@@ -14,10 +14,12 @@ from eqscan.model.tables import load_tables
 from eqscan.solve.batched import THREADS_ENV
 
 
-#: Test files that trace the same F-16 kernels: one pytest-xdist worker runs them both, so
-#: the second reuses what the first traced in that process (each other file is a group of
-#: its own: ``--dist loadgroup`` then distributes whole files, as ``--dist loadfile``).
-SAME_WORKER = {"test_continuation_parameters": "test_continuation_equilibrium"}
+#: Test files that trace the same F-16 kernels or share a session fixture: one pytest-xdist
+#: worker runs them both, so the second reuses what the first traced or ran in that
+#: process (each other file is a group of its own: ``--dist loadgroup`` then distributes
+#: whole files, as ``--dist loadfile``).
+SAME_WORKER = {"test_continuation_parameters": "test_continuation_equilibrium",
+               "test_background": "test_shards"}        # the tiny study (a session fixture)
 
 
 def _share_the_cores_between_workers() -> None:

@@ -98,10 +98,50 @@ def test_persistent_jit_survives_a_damaged_file(tmp_path, monkeypatch):
     assert traced and float(out.y[0]) == float(jnp.sum(x))   # traced again, right answer
 
 
+def _max_abs_impl(f, x):
+    return jnp.max(jnp.abs(f(x)))
+
+
+def test_jit_of_keeps_eqscan_functions_traced_and_others_plainly_jitted(tmp_path, monkeypatch):
+    """jit_of(impl, name, f) is kept traced (stored under ``name``) for a module-level
+    function of eqscan, a plain jit for anything else; both give jit's answer."""
+    from eqscan.multistart.equilibrium import in_range
+    monkeypatch.setattr(_traced, "_directory", lambda: tmp_path / "eqscan_traced")
+    x = jnp.array([1.0, 0.3, -0.1, 0.0, 0.0, 0.0, 0.1, 0.2])
+    kept = _traced.jit_of(_max_abs_impl, "toy_max", in_range)
+    plain = _traced.jit_of(_max_abs_impl, "toy_max", lambda y: jnp.sin(y))
+    assert float(kept(x)) == float(jax.jit(lambda y: _max_abs_impl(in_range, y))(x)) == 1.0
+    assert len(list((tmp_path / "eqscan_traced").glob("toy_max-*.bin"))) == 1
+    assert float(plain(x)) == float(jnp.max(jnp.abs(jnp.sin(x))))
+    assert len(list((tmp_path / "eqscan_traced").glob("toy_max-*.bin"))) == 1  # not stored
+
+
 def test_figure_jobs_run_in_worker_processes_in_order():
     from eqscan.plot.parallel import run_jobs
     jobs = [(operator.add, (i, 10)) for i in range(5)]
     assert run_jobs(jobs, workers=2) == run_jobs(jobs, workers=1) == [10, 11, 12, 13, 14]
+
+
+def _started_at(i):
+    import time
+    t = time.time()
+    time.sleep(0.3)
+    return i, t
+
+
+def test_the_long_figures_are_started_first_and_returned_in_order():
+    import functools
+    from eqscan.plot.all import long_jobs
+    from eqscan.plot.multistart import plot_multistart
+    from eqscan.plot.branches import plot_fig2
+    from eqscan.plot.parallel import run_jobs
+    from eqscan.plot.scan import plot_fig1
+    assert long_jobs([(plot_fig1, ()), (functools.partial(plot_multistart, parent="/"), ()),
+                      (plot_fig1, ()), (plot_fig2, ())]) == [1, 3]
+    out = run_jobs([(_started_at, (i,)) for i in range(5)], workers=2, first=[4, 3])
+    assert [i for i, _ in out] == [0, 1, 2, 3, 4]
+    starts = {i: t for i, t in out}
+    assert set(sorted(starts, key=starts.get)[:2]) == {3, 4}      # the queue is FIFO
 
 
 

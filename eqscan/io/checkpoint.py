@@ -26,6 +26,7 @@ import json
 import os
 import re
 import sys
+import threading
 from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
 from typing import Any
@@ -46,6 +47,11 @@ _STAGE_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
 class CheckpointError(RuntimeError):
     """A checkpoint cannot be used for this run (different configuration, corrupt...)."""
+
+
+class Cancelled(RuntimeError):
+    """:func:`run_chunks` was asked to stop (its ``stop`` event set); the finished chunks
+    are saved."""
 
 
 def config_fingerprint(config: Any) -> str:
@@ -279,7 +285,8 @@ def _rmdir_quietly(d: Path) -> None:
 
 def run_chunks(stage: str, n_chunks: int, compute: Callable[[int], Mapping[str, Any]],
                store: ChunkStore, resume: bool, progress: Any = None, *, executor: Any = None,
-               only: Collection[int] | None = None) -> list[dict[str, Any] | None]:
+               only: Collection[int] | None = None,
+               stop: threading.Event | None = None) -> list[dict[str, Any] | None]:
     """Run ``compute(i)`` for every chunk not yet in ``store``; return all chunks in order.
 
     Each result is saved as soon as it is computed, so an interrupted run resumes where it
@@ -288,7 +295,8 @@ def run_chunks(stage: str, n_chunks: int, compute: Callable[[int], Mapping[str, 
     arrays whether computed now or loaded, so a resumed run returns the same as a fresh one.
     ``executor`` (:mod:`eqscan.io.executor`; default: one after another here) computes the
     missing chunks, in any order; ``only`` restricts the run to those chunk indices (a
-    ``--shard`` run), the others are returned as None.
+    ``--shard`` run), the others are returned as None. When ``stop`` is set, the run ends
+    with :class:`Cancelled` before its next chunk (checked between chunks).
     """
     wanted = range(n_chunks) if only is None else sorted(only)
     store.begin(stage, n_chunks, resume=resume)
@@ -307,6 +315,7 @@ def run_chunks(stage: str, n_chunks: int, compute: Callable[[int], Mapping[str, 
     elif report is not None and n_done:
         report(n_done, total)
     raise_if_signalled()                # a SIGINT/SIGTERM swallowed inside a callback
+    _raise_if_stopped(stop, stage)
     units = (executor.map(compute, todo, stage, store.fingerprint(stage, n_chunks))
              if executor is not None else ((i, compute(i)) for i in todo))
     for count, (i, arrays) in enumerate(units, start=n_done + 1):
@@ -317,4 +326,10 @@ def run_chunks(stage: str, n_chunks: int, compute: Callable[[int], Mapping[str, 
         if report is not None:
             report(count, total)
         raise_if_signalled()
+        _raise_if_stopped(stop, stage)
     return results
+
+
+def _raise_if_stopped(stop: threading.Event | None, stage: str) -> None:
+    if stop is not None and stop.is_set():
+        raise Cancelled(f"stage {stage!r} stopped between chunks")
