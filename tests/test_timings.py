@@ -116,10 +116,13 @@ def test_jit_of_keeps_eqscan_functions_traced_and_others_plainly_jitted(tmp_path
     assert len(list((tmp_path / "eqscan_traced").glob("toy_max-*.bin"))) == 1  # not stored
 
 
-def test_figure_jobs_run_in_worker_processes_in_order():
+def test_figure_jobs_run_in_worker_processes_in_order(capfd):
     from eqscan.plot.parallel import run_jobs
     jobs = [(operator.add, (i, 10)) for i in range(5)]
     assert run_jobs(jobs, workers=2) == run_jobs(jobs, workers=1) == [10, 11, 12, 13, 14]
+    # the fork server imported eqscan.plot.all without starting JAX's backend (whose
+    # threads would make every fork a fork of a multithreaded process: JAX warns)
+    assert "os.fork() was called" not in capfd.readouterr().err
 
 
 def _started_at(i):

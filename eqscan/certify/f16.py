@@ -58,7 +58,9 @@ REASON_MEANINGS = {REASON_DELTA_SIGN: "delta_may_change_sign",
                    REASON_NEAR_SINGULAR: "near_singular_denominator"}
 #: |D|, |E| below this fraction of their scale 2μ, 2μ/A flag a box near_singular_denominator
 NEAR_SINGULAR_FRACTION = 1e-2
-_DEG = Interval(jnp.float64(np.nextafter(np.pi / 180, 0)), jnp.float64(np.nextafter(np.pi / 180, 1)))
+# numpy scalars: a jax array here would start the XLA backend on import (and its threads
+# in the figure workers' fork server, which imports this module)
+_DEG = Interval(np.float64(np.nextafter(np.pi / 180, 0)), np.float64(np.nextafter(np.pi / 180, 1)))
 _COS_ALPHA_MIN_DEG = float(np.rad2deg(np.arccos(1e-3)))
 
 
