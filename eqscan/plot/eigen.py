@@ -100,11 +100,15 @@ def _special_lines(ax, special: dict) -> None:
                         rotation=90, va="top", ha="right")
 
 
+# fixed margins (one figure per branch: constrained layout would double the drawing time)
+_MARGINS = dict(left=0.06, right=0.985, bottom=0.1, top=0.93, wspace=0.16)
+
+
 def plot_branch_eigenvalues(h5_path, label: str, out_png) -> Path:
     """Root locus and Re(λ) against the parameter for branch ``label`` (module docstring)."""
     s = branch_spectrum(h5_path, label)
     lam, ev, names = s["parameter"], s["eig"], s["names"]
-    fig, (ax, bx) = new_figure(1, 2, figsize=(13, 5.2))
+    fig, (ax, bx) = new_figure(1, 2, figsize=(13, 5.2), margins=_MARGINS)
     par = np.broadcast_to(lam[:, None], ev.shape)
     sc = ax.scatter(ev.real.ravel(), ev.imag.ravel(), c=par.ravel(), s=10, cmap="viridis")
     fig.colorbar(sc, ax=ax, label=f"{s['parameter_name']} ({s['parameter_units']})")

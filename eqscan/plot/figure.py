@@ -12,16 +12,25 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 
-def blank_figure(*, figsize) -> Figure:
-    """An empty constrained-layout figure on its own Agg canvas (for subfigures)."""
-    fig = Figure(figsize=figsize, layout="constrained")
+def blank_figure(*, figsize, margins: dict | None = None) -> Figure:
+    """An empty figure on its own Agg canvas (for subfigures): constrained layout, or,
+    with ``margins`` (keywords of :meth:`~matplotlib.figure.Figure.subplots_adjust`),
+    those fixed margins. Constrained layout measures every text before the figure is drawn,
+    which costs about as much as drawing it: figures drawn many times over (one per
+    branch) fix their margins instead."""
+    if margins is None:
+        fig = Figure(figsize=figsize, layout="constrained")
+    else:
+        fig = Figure(figsize=figsize)
+        fig.subplots_adjust(**margins)
     FigureCanvasAgg(fig)
     return fig
 
 
-def new_figure(nrows: int, ncols: int, *, figsize, **subplot_kw):
-    """(figure, axes) like ``plt.subplots(nrows, ncols, constrained_layout=True)``."""
-    fig = blank_figure(figsize=figsize)
+def new_figure(nrows: int, ncols: int, *, figsize, margins: dict | None = None, **subplot_kw):
+    """(figure, axes) like ``plt.subplots(nrows, ncols, constrained_layout=True)``, or with
+    fixed ``margins`` (:func:`blank_figure`)."""
+    fig = blank_figure(figsize=figsize, margins=margins)
     return fig, fig.subplots(nrows, ncols, **subplot_kw)
 
 
