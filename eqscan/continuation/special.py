@@ -36,7 +36,6 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 import eqscan  # noqa: F401  (float64)
 from eqscan.continuation.branch import SpecialPoint, StepStatus
@@ -79,6 +78,7 @@ def eigen_crossings(ev_a: np.ndarray, ev_b: np.ndarray, unstable_tol: float, ima
     Returns ``(complex_pairs, real_pairs)``: the first holds the member with ``Im > imag_tol``
     of each complex-conjugate pair (a Hopf candidate), the second the real eigenvalues.
     """
+    from scipy.optimize import linear_sum_assignment  # here: scipy.optimize takes 0.4 s to import
     rows, cols = linear_sum_assignment(np.abs(ev_a[:, None] - ev_b[None, :]))
     complex_pairs, real_pairs = [], []
     for mu_a, mu_b in zip(ev_a[rows], ev_b[cols]):
