@@ -3,7 +3,9 @@
 Each stage computes into memory, checkpointing its chunks beside the output
 (``<out>.partial/``) so that ``resume=True`` continues an interrupted run; the result
 file is written once, atomically (temporary file + rename), at the end. Figures are then
-drawn from the file alone.
+drawn from the file alone. The multistart, which needs the branches only for its
+cross-check, is computed in a second host thread beside the scan and continuation
+(``[execution] overlap``, :mod:`eqscan.background`); the file is the same either way.
 """
 
 from __future__ import annotations
