@@ -89,24 +89,46 @@ def persistent_jit(fn: Callable, name: str, key: tuple[Hashable, ...] | None) ->
     loaded: dict[tuple, Callable] = {}
     lock = threading.Lock()         # host threads (one lane pool each) may call it at once
 
-    def call(*args):
-        directory = _directory()
-        if directory is None:
-            return jitted(*args)
+    def flat(args):
+        """(jitted flat call, output tree, committed leaves) of the stored module."""
         leaves, in_tree = jax.tree_util.tree_flatten(args)
         sig = (in_tree, _signature(leaves))
         with lock:
             if sig not in loaded:
-                loaded[sig] = _load_or_export(jitted, directory, name, key, in_tree, leaves)
-        flat_call, out_tree = loaded[sig]
+                loaded[sig] = _load_or_export(jitted, _directory(), name, key, in_tree, leaves)
         # all on the device, committed: the jitted call of an exported module is compiled
         # again for every new mix of committed and uncommitted arguments (measured: a lane
         # pool fed its own outputs compiled twice)
         leaves = jax.device_put(leaves, jax.config.jax_default_device or jax.devices()[0])
+        return (*loaded[sig], leaves)
+
+    def call(*args):
+        if _directory() is None:
+            return jitted(*args)
+        flat_call, out_tree, leaves = flat(args)
         return jax.tree_util.tree_unflatten(out_tree, flat_call(*leaves))
 
+    def prepare(*args) -> None:
+        """Trace (or load) and compile for the signature of ``args`` without running: a
+        later ``call`` with arguments of that signature only runs."""
+        if _directory() is None:
+            jitted.lower(*args).compile()
+        else:
+            flat_call, _, leaves = flat(args)
+            flat_call.lower(*leaves).compile()
+
     call.jitted = jitted            # the plain jit, for lower()/cost analysis
+    call.prepare = prepare
     return call
+
+
+def prepare(fn: Callable, *args) -> None:
+    """Compile ``fn`` (a :func:`persistent_jit` or :func:`jax.jit` function) for the
+    signature of ``args`` without running it (e.g. in another thread, ahead of the call)."""
+    if hasattr(fn, "prepare"):
+        fn.prepare(*args)
+    else:
+        fn.lower(*args).compile()
 
 
 def _digest(name: str, key: tuple, in_tree, leaves) -> str:

@@ -87,6 +87,27 @@ def test_persistent_jit_traces_once_across_processes_and_agrees_with_jit(tmp_pat
     assert len(list((tmp_path / "eqscan_traced").glob("toy-*.bin"))) == 3
 
 
+@pytest.mark.parametrize("kept", [True, False])
+def test_prepare_compiles_ahead_so_the_call_only_runs(tmp_path, monkeypatch, kept):
+    """prepare() in another thread traces (or loads) and compiles; the later call with
+    arguments of that signature neither traces nor compiles, and gives jit's answer."""
+    from eqscan.background import Background
+    monkeypatch.setattr(_traced, "_directory",
+                        lambda: tmp_path / "eqscan_traced" if kept else None)
+    x, params = jnp.linspace(0.0, 2.0, 6), {"scale": jnp.float64(0.5)}
+    traced: list = []
+    fn = _traced.persistent_jit(_kernel(traced), "toy_ahead", ("p",))
+    t = Timings()
+    with t.phase("ahead"):           # a thread in the phase's context (Background copies it)
+        Background(lambda stop: _traced.prepare(fn, x, params), "test-prepare").result()
+    with t.phase("call"):
+        got = fn(x, params)
+    ahead, call = t.phases
+    assert traced and ahead.compile_s > 0
+    assert call.trace_s == 0 and call.compile_s == 0 and len(traced) == 1
+    np.testing.assert_array_equal(got.y, jax.jit(_kernel([]))(x, params).y)
+
+
 def test_persistent_jit_survives_a_damaged_file(tmp_path, monkeypatch):
     monkeypatch.setattr(_traced, "_directory", lambda: tmp_path / "eqscan_traced")
     x, params = jnp.arange(4.0), {"scale": jnp.float64(1.0)}

@@ -21,7 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from eqscan._cache import cached, fit_key
-from eqscan._traced import persistent_jit
+from eqscan._traced import persistent_jit, prepare
+from eqscan.background import Background
 from eqscan._settings import check_settings, setting
 from eqscan.model.aero import AeroModel, range_flags
 from eqscan.model.aircraft import Aircraft
@@ -77,7 +78,10 @@ def make_refiner(aero: AeroModel, aircraft: Aircraft, settings: RefineSettings):
 
 
 def _with_params(fn, params):
-    return lambda *args: fn(*args, params)
+    def call(*args):
+        return fn(*args, params)
+    call.prepare = lambda *args: prepare(fn, *args, params)
+    return call
 
 
 def refiner_params(aircraft: Aircraft, settings: RefineSettings) -> dict:
@@ -171,9 +175,11 @@ def refine_candidates(refiner, settings: RefineSettings, ab0: np.ndarray, U: np.
     # fixed-size chunks (the last one padded) so that every scan reuses the compiled solvers
     pad = lambda a: np.concatenate([a, np.repeat(a[:1], -n % REFINE_CHUNK, axis=0)])
     ab0, control_index, root_index, corner_y = map(pad, (ab0, control_index, root_index, corner_y))
-    parts = [_refine_chunk(refiner, ab0[i:i + REFINE_CHUNK], U[control_index[i:i + REFINE_CHUNK]],
-                           root_index[i:i + REFINE_CHUNK], corner_y[i:i + REFINE_CHUNK],
-                           search_box(box_deg))
+    chunk = lambda i: (ab0[i:i + REFINE_CHUNK], U[control_index[i:i + REFINE_CHUNK]],
+                       root_index[i:i + REFINE_CHUNK], corner_y[i:i + REFINE_CHUNK],
+                       search_box(box_deg))
+    ahead = _compile_ahead(refiner, *chunk(0))
+    parts = [_refine_chunk(refiner, *chunk(i), ahead)
              for i in range(0, ab0.shape[0], REFINE_CHUNK)]
     sigma_status, y, info = (np.concatenate([p[0] for p in parts]),
                              np.concatenate([p[1] for p in parts]),
@@ -202,16 +208,31 @@ def refine_candidates(refiner, settings: RefineSettings, ab0: np.ndarray, U: np.
 REFINE_CHUNK = 256
 
 
-def _refine_chunk(refiner, ab0, u3, root_index, corner_y, box):
-    """σ-Newton then 7th-order Newton for one chunk; returns (σ status, y, describe)."""
+def _compile_ahead(refiner, ab0, u3, root_index, corner_y, box) -> dict[str, Background]:
+    """start7, newton7 and describe compiled (or loaded from the caches) for one chunk's
+    shapes, each in a thread of its own, while σ-Newton compiles and runs: XLA compiles a
+    kernel on one core. The chunk's arrays stand in for the intermediate results, which
+    have their shapes and types."""
+    u3, root, y = jnp.asarray(u3), jnp.asarray(root_index), jnp.asarray(corner_y)
+    args = {"start7": (jnp.asarray(ab0), u3, root), "newton7": (y, u3, box),
+            "describe": (y, u3)}
+    return {name: Background(lambda stop, name=name: refiner[name].prepare(*args[name]),
+                             f"eqscan-compile-{name}") for name in args}
+
+
+def _refine_chunk(refiner, ab0, u3, root_index, corner_y, box, ahead=None):
+    """σ-Newton then 7th-order Newton for one chunk; returns (σ status, y, describe).
+    ``ahead``: the kernels being compiled by :func:`_compile_ahead`, each waited for
+    before its first call (so that none is compiled twice)."""
+    kernel = lambda name: (ahead[name].result(), refiner[name])[1] if ahead else refiner[name]
     u3 = jnp.asarray(u3)
     sol = refiner["sigma_newton"](jnp.asarray(ab0), u3, jnp.asarray(root_index), box)
     ok_sigma = np.asarray(sol.status) == Status.CONVERGED
-    y_sigma = np.asarray(refiner["start7"](sol.x, u3, jnp.asarray(root_index)))
+    y_sigma = np.asarray(kernel("start7")(sol.x, u3, jnp.asarray(root_index)))
     y0 = np.where(ok_sigma[:, None] & np.all(np.isfinite(y_sigma), 1, keepdims=True),
                   y_sigma, corner_y)
-    sol7 = refiner["newton7"](jnp.asarray(y0), u3, box)
-    info = {k: np.asarray(v) for k, v in refiner["describe"](sol7.x, u3).items()}
+    sol7 = kernel("newton7")(jnp.asarray(y0), u3, box)
+    info = {k: np.asarray(v) for k, v in kernel("describe")(sol7.x, u3).items()}
     return np.asarray(sol.status), np.asarray(sol7.x), info
 
 
