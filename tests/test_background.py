@@ -146,7 +146,11 @@ class _FakeTTY(io.StringIO):
         return True
 
 
-def test_two_progress_lines_at_once_on_a_terminal_are_printed_line_by_line():
+def test_two_progress_lines_at_once_on_a_terminal_are_printed_line_by_line(monkeypatch):
+    import weakref
+
+    import eqscan.progress
+    monkeypatch.setattr(eqscan.progress, "_LIVE", weakref.WeakSet())   # none left by others
     buf = _FakeTTY()
     scan = Progress(4, "scan", stream=buf, min_interval_s=0.0)
     scan.update()                              # alone: redrawn in place
