@@ -58,11 +58,18 @@ def qualified_name(fn) -> str | None:
     return f"{module}.{qualname}"
 
 
-def jit_of(impl: Callable, name: str, *fns: Callable) -> Callable:
-    """``jax.jit(partial(impl, *fns))``, kept traced across processes (:func:`persistent_jit`,
-    keyed by the functions' :func:`qualified_name`) when every one of ``fns`` is a
-    module-level function of eqscan and everything else ``impl`` needs is argument data."""
-    names = tuple(qualified_name(fn) for fn in fns)
+def jit_of(impl: Callable, name: str, *fns: Callable | None) -> Callable:
+    """``jax.jit(partial(impl, *fns))``, one per process for the same ``impl`` and ``fns``
+    (so callers may ask for it at every call), kept traced across processes
+    (:func:`persistent_jit`, keyed by the functions' :func:`qualified_name`) when each of
+    ``fns`` is a module-level function of eqscan or None and everything else ``impl``
+    needs is argument data."""
+    return _jit_of(impl, name, fns)
+
+
+@functools.lru_cache(maxsize=None)
+def _jit_of(impl: Callable, name: str, fns: tuple) -> Callable:
+    names = tuple("None" if fn is None else qualified_name(fn) for fn in fns)
     partial = functools.partial(impl, *fns)
     if None in names:
         return jax.jit(partial)

@@ -65,7 +65,7 @@ def format_rate(per_second: float, unit: str) -> str:
 
 _LIVE: weakref.WeakSet = weakref.WeakSet()       # reporting and not yet closed
 _LOCK = threading.Lock()
-_REDRAWN: list = [None]     # the Progress whose redrawn terminal line is open
+_REDRAWN: list = [None]     # the Progress whose redrawn terminal line waits for its newline
 
 
 class Progress:
@@ -89,7 +89,6 @@ class Progress:
         self._printed_n: int | None = None
         isatty = getattr(self.stream, "isatty", None)
         self._tty = bool(isatty and isatty())
-        self._open_line = False  # a redrawn TTY line waits for its newline
         self._bar = None if quiet else _notebook_bar(self.total, label, unit)
         if not quiet:
             _LIVE.add(self)
@@ -151,8 +150,7 @@ class Progress:
         with _LOCK:
             if self._tty and len(_LIVE) <= 1:
                 self.stream.write("\r" + line + "\x1b[K" + ("\n" if last else ""))
-                self._open_line = not last
-                _REDRAWN[0] = self if self._open_line else None
+                _REDRAWN[0] = None if last else self
             else:
                 _end_redrawn_line()
                 self.stream.write(line + "\n")
@@ -178,8 +176,7 @@ class Progress:
 def _end_redrawn_line() -> None:
     """End the open redrawn line, if any (its last state stays on the terminal)."""
     p = _REDRAWN[0]
-    if p is not None and p._open_line:
+    if p is not None:
         p.stream.write("\n")
         p.stream.flush()
-        p._open_line = False
     _REDRAWN[0] = None

@@ -10,14 +10,13 @@ Euclidean. From a point ``z_k`` with unit tangent ``t_k`` (the null vector of th
 * new tangent: the null vector of ``G_z`` at the new point, signed so that ``t . t_k > 0``;
 * eigenvalues of ``f_x`` (or of ``eig_fn``) at the new point.
 
-These four are one jitted call (:func:`_solve_point`) compiled once per ``(f, eig_fn)``
+These four are one jitted call (:func:`corrector`) compiled once per ``(f, eig_fn)``
 and shapes; settings and ``args`` are traced, so changing them does not recompile. Pass the
 same function object ``f`` each time to reuse the compilation.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, NamedTuple
@@ -27,8 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import eqscan  # noqa: F401  (float64)
-from eqscan._cache import cached
-from eqscan._traced import persistent_jit, qualified_name
+from eqscan._traced import jit_of
 from eqscan.continuation.branch import (STEP_STATUS_MEANING, Branch, EndStatus, SpecialPoint,
                                         StepStatus)
 from eqscan.continuation.settings import ContinuationSettings
@@ -119,19 +117,12 @@ def _solve_point_impl(f, eig_fn, z_guess, border, target, fix_lam, t_ref, x_scal
     return SolvedPoint(z, tangent, ev, residual, it, status)
 
 
-_solve_point = jax.jit(_solve_point_impl, static_argnames=("f", "eig_fn"))
-
-
 def corrector(f, eig_fn) -> Callable:
     """The jitted corrector of ``(f, eig_fn)``, called with the arguments of
-    :func:`_solve_point` after those two. For module-level functions (everything else in
-    ``args``) it is kept traced across processes (:func:`eqscan._traced.persistent_jit`,
-    keyed by their names): a warm run does not trace the model again."""
-    names = (qualified_name(f), None if eig_fn is None else qualified_name(eig_fn))
-    if names[0] is None or (eig_fn is not None and names[1] is None):
-        return functools.partial(_solve_point, f, eig_fn)
-    return cached("continuation.corrector", names, lambda: persistent_jit(
-        functools.partial(_solve_point_impl, f, eig_fn), "corrector", names))
+    :func:`_solve_point_impl` after those two (:func:`eqscan._traced.jit_of`: one per
+    process; for module-level functions, everything else in ``args``, kept traced across
+    processes, so a warm run does not trace the model again)."""
+    return jit_of(_solve_point_impl, "corrector", f, eig_fn)
 
 
 @dataclass(frozen=True)

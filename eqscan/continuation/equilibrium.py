@@ -43,9 +43,7 @@ complete model, located by the core.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import jax
@@ -268,14 +266,8 @@ _thrust_coefficient_jit = persistent_jit(_thrust_coefficient_speed,
                                          "continuation_thrust_coefficient", ())
 
 
-def _max_residual_impl(f, x, lam, c):
+def _max_residual(f, x, lam, c):
     return jnp.max(jnp.abs(f(x, lam, c)))
-
-
-@functools.lru_cache(maxsize=None)
-def _max_residual(f) -> Callable:
-    """The jitted max |f(x, λ, c)| of the residual ``f`` (kept traced for eqscan's own)."""
-    return jit_of(_max_residual_impl, "continuation_max_residual", f)
 
 
 # ------------------------------------------------------------------ results
@@ -600,7 +592,8 @@ def _formulation(pb: EquilibriumProblem, start: EquilibriumStart,
 
 def check_start(form: _Formulation, s: EquilibriumContinuationSettings, what: str) -> float:
     """max |f| at the start; a ConfigError naming it when above ``start_residual_max``."""
-    r = float(_max_residual(form.f)(_f64(form.x0), _f64(form.lam0), form.ctx))
+    r = float(jit_of(_max_residual, "continuation_max_residual", form.f)(
+        _f64(form.x0), _f64(form.lam0), form.ctx))
     if not r <= s.start_residual_max:
         raise ConfigError(f"{what}: not an equilibrium, max |f| = {r:.3g} > "
                           f"continuation.start_residual_max = {s.start_residual_max:g} "

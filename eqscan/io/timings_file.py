@@ -34,8 +34,7 @@ def write_timings(root: h5py.Group, columns: Mapping[str, Sequence],
     table = {"phase": (np.asarray(columns["phase"], dtype=str), "1", "phase of the run")}
     for name, units, long_name in described:
         table[name] = (np.asarray(columns[name]), units, long_name)
-    ends = np.asarray(columns["wall_s"], float) + np.asarray(columns.get(
-        "start_s", np.zeros(len(columns["wall_s"]))), float)
+    ends = np.add(columns["start_s"], columns["wall_s"], dtype=float)
     return write_table(root, GROUP, table,
                        attrs={"total_wall_s": float(ends.max(initial=0.0))})
 

@@ -224,7 +224,10 @@ def _refine_chunk(refiner, ab0, u3, root_index, corner_y, box, ahead=None):
     """σ-Newton then 7th-order Newton for one chunk; returns (σ status, y, describe).
     ``ahead``: the kernels being compiled by :func:`_compile_ahead`, each waited for
     before its first call (so that none is compiled twice)."""
-    kernel = lambda name: (ahead[name].result(), refiner[name])[1] if ahead else refiner[name]
+    def kernel(name):
+        if ahead:
+            ahead[name].result()
+        return refiner[name]
     u3 = jnp.asarray(u3)
     sol = refiner["sigma_newton"](jnp.asarray(ab0), u3, jnp.asarray(root_index), box)
     ok_sigma = np.asarray(sol.status) == Status.CONVERGED
