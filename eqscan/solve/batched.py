@@ -75,7 +75,7 @@ class BatchSettings:
 
     method: str = setting("lm", choices=("lm", "newton"), doc="globalisation, see module doc")
     tol: float = setting(1e-10, lo=0.0, hi=1.0, doc="CONVERGED when max_i |f_i(x)| <= tol")
-    gtol: float = setting(1e-3, lo=0.0, hi=1.0,
+    gtol: float = setting(3e-3, lo=0.0, hi=1.0,
                           doc="LOCAL_MIN when |J^T f|_inf <= gtol |f|_2^2 (scaled x)")
     max_iter: int = setting(100, lo=1, hi=1_000_000,
                             doc="residual+Jacobian evaluations per start")
