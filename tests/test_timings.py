@@ -146,6 +146,23 @@ def test_figure_jobs_run_in_worker_processes_in_order(capfd):
     assert "os.fork() was called" not in capfd.readouterr().err
 
 
+def test_the_fork_server_imports_the_module_of_a_console_scripts_main(monkeypatch):
+    """Each worker runs the parent's main script again; for a console script (``from
+    eqscan.cli import main``) the server imports that module once, so the script finds it
+    imported; a main module with a main of its own, or none, adds nothing."""
+    import types
+    from eqscan import cli
+    from eqscan.plot.parallel import _main_entry_module
+    script = types.ModuleType("__main__")
+    script.main = cli.main
+    monkeypatch.setitem(__import__("sys").modules, "__main__", script)
+    assert _main_entry_module() == ["eqscan.cli"]
+    exec("def main():\n    pass", script.__dict__)
+    assert _main_entry_module() == []
+    del script.main
+    assert _main_entry_module() == []
+
+
 def _started_at(i):
     import time
     t = time.time()

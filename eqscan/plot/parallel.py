@@ -5,7 +5,8 @@ branch's eigenvalues, the scan, the branches, the multistart): ``eqscan run`` sp
 long drawing them as the scan, continuation and refinement together. Each figure is
 drawn from the file alone, so they are independent jobs. The workers are forked from a
 ``forkserver`` started by :func:`start_workers` (``eqscan run`` calls it before the
-stages, so the server imports matplotlib and eqscan.plot while the stages compute);
+stages, so the server imports matplotlib, eqscan.plot and the console script's module
+while the stages compute);
 the server is a fresh single-threaded interpreter, never a fork of the JAX process (a
 fork of a multithreaded process may deadlock). With one CPU, or ``workers <= 1``, the
 jobs run in this process, and so they do, with a warning, when a worker cannot start or
@@ -18,6 +19,7 @@ import logging
 import multiprocessing
 import os
 import signal
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -37,9 +39,24 @@ def default_workers() -> int:
     return max(1, min(4, n))
 
 
+def _main_entry_module() -> list[str]:
+    """The module a console script's ``main`` comes from (``eqscan``: ``eqscan.cli``), as
+    a list; [] for any other main module.
+
+    Each worker runs the parent's main script again (multiprocessing's spawn preparation;
+    CPython 3.11's forkserver drops a "__main__" preload: it asks for the key "main_path",
+    which the preparation data calls "init_main_from_path"). For the console script that
+    is ``from eqscan.cli import main``, which imported JAX and every stage in each worker:
+    0.5-0.7 s of CPU before its first figure. Imported once by the server, it is a lookup
+    (the first figure starts 25 ms after the pool, was 0.5-0.6 s; measured)."""
+    entry = getattr(sys.modules.get("__main__"), "main", None)
+    module = getattr(entry, "__module__", None)
+    return [module] if isinstance(module, str) and module not in ("__main__", "") else []
+
+
 def _context():
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(_PRELOAD)
+    ctx.set_forkserver_preload(_PRELOAD + _main_entry_module())
     return ctx
 
 
