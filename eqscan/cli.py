@@ -127,14 +127,17 @@ def _cmd_merge(args) -> int:
 
 def _finish(args, path: Path, timings) -> int:
     """After a study: say so, draw its figures, print its summary (and, with ``--timings``,
-    the time of every phase)."""
+    the time of every phase). The summary is read from the file in a thread of this
+    process while the figure workers draw (it took 0.5-0.9 s after them)."""
     if not args.quiet:
         print(f"wrote {path}", file=sys.stderr)
+        from eqscan.background import Background
+        from eqscan.info import summary
+        text = Background(lambda stop: summary(path), "eqscan-summary")
     if not getattr(args, "no_figures", False):
         _figures(path, args, timings)
     if not args.quiet:
-        from eqscan.info import summary
-        print(summary(path))
+        print(text.result())
     if getattr(args, "timings", False):
         print(timings.table(), file=sys.stderr)
     return 0
