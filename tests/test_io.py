@@ -197,6 +197,23 @@ def test_provenance_is_complete_and_stored_on_root(tmp_path):
     assert read_group(tmp_path / "p.h5")["attrs"]["jax_version"] == prov["jax_version"]
 
 
+def test_provenance_reads_versions_without_importing_the_packages():
+    """The installed metadata gives the version a module not imported yet would report
+    (matplotlib is not imported for it), and an imported module reports its own."""
+    import subprocess
+    import sys
+    code = ("import importlib.metadata, sys\n"
+            "from eqscan.io.provenance import provenance\n"
+            "p = provenance(None)\n"
+            "assert 'matplotlib' not in sys.modules, 'imported for its version'\n"
+            "import matplotlib, numpy, h5py\n"
+            "assert p['matplotlib_version'] == matplotlib.__version__, p\n"
+            "assert (p['numpy_version'], p['h5py_version']) == "
+            "(numpy.__version__, h5py.__version__), p\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+
+
 def test_provenance_never_fails_without_git(tmp_path, monkeypatch):
     import importlib
     prov_mod = importlib.import_module("eqscan.io.provenance")  # the name is also a function

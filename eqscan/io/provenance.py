@@ -6,6 +6,7 @@ Collecting provenance never fails: anything that cannot be found is ``"unknown"`
 from __future__ import annotations
 
 import datetime
+import importlib.metadata
 import platform
 import socket
 import subprocess
@@ -44,8 +45,12 @@ def git_commit() -> tuple[str, str]:
 
 
 def _version(module: str) -> str:
+    """``module.__version__`` if it is imported, else its distribution's version (read
+    from the installed metadata: importing matplotlib to ask took 0.15 s of the write)."""
     try:
-        return str(__import__(module).__version__)
+        if module in sys.modules:
+            return str(sys.modules[module].__version__)
+        return importlib.metadata.version(module)
     except Exception:
         return "unknown"
 
