@@ -147,19 +147,28 @@ def test_figure_jobs_run_in_worker_processes_in_order(capfd):
 
 
 def test_the_fork_server_imports_the_module_of_a_console_scripts_main(monkeypatch):
-    """Each worker runs the parent's main script again; for a console script (``from
-    eqscan.cli import main``) the server imports that module once, so the script finds it
-    imported; a main module with a main of its own, or none, adds nothing."""
+    """Each worker runs the parent's main module again; for a console script (``from
+    eqscan.cli import main``) or ``python -m eqscan.cli`` the server imports eqscan.cli
+    once, so the worker finds it imported; a script with a main of its own, a package's
+    ``__main__`` or an interactive session adds nothing."""
     import types
     from eqscan import cli
     from eqscan.plot.parallel import _main_entry_module
     script = types.ModuleType("__main__")
-    script.main = cli.main
+    script.__file__, script.__spec__, script.main = "/venv/bin/eqscan", None, cli.main
     monkeypatch.setitem(__import__("sys").modules, "__main__", script)
     assert _main_entry_module() == ["eqscan.cli"]
+    script.__spec__ = cli.__spec__          # python -m eqscan.cli: workers re-run eqscan.cli
+    assert _main_entry_module() == ["eqscan.cli"]
+    script.__spec__ = types.SimpleNamespace(name="eqscan.__main__")   # python -m eqscan
+    assert _main_entry_module() == []
+    script.__spec__ = None
     exec("def main():\n    pass", script.__dict__)
     assert _main_entry_module() == []
     del script.main
+    assert _main_entry_module() == []
+    del script.__file__                     # an interactive session
+    script.main = cli.main
     assert _main_entry_module() == []
 
 

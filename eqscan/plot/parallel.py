@@ -40,32 +40,43 @@ def default_workers() -> int:
 
 
 def _main_entry_module() -> list[str]:
-    """The module a console script's ``main`` comes from (``eqscan``: ``eqscan.cli``), as
-    a list; [] for any other main module.
+    """The module the workers would import by running the parent's main module again, as
+    a list: for ``python -m NAME``, NAME; for a script run by path, the module its
+    ``main`` comes from (the ``eqscan`` console script: ``eqscan.cli``); else [].
 
-    Each worker runs the parent's main script again (multiprocessing's spawn preparation;
+    Each worker runs the parent's main module again (multiprocessing's spawn preparation;
     CPython 3.11's forkserver drops a "__main__" preload: it asks for the key "main_path",
     which the preparation data calls "init_main_from_path"). For the console script that
     is ``from eqscan.cli import main``, which imported JAX and every stage in each worker:
     0.5-0.7 s of CPU before its first figure. Imported once by the server, it is a lookup
     (the first figure starts 25 ms after the pool, was 0.5-0.6 s; measured)."""
-    entry = getattr(sys.modules.get("__main__"), "main", None)
-    module = getattr(entry, "__module__", None)
+    script = sys.modules.get("__main__")
+    spec = getattr(script, "__spec__", None)
+    if spec is not None:                # python -m NAME (a package's __main__ is not re-run)
+        return [] if spec.name == "__main__" or spec.name.endswith(".__main__") else [spec.name]
+    if not getattr(script, "__file__", None):
+        return []                       # an interactive session: nothing is re-run
+    module = getattr(getattr(script, "main", None), "__module__", None)
     return [module] if isinstance(module, str) and module not in ("__main__", "") else []
 
 
-def _context():
+def _context(early: bool = False):
+    """The forkserver context; a server started ``early`` (by :func:`start_workers`, its
+    imports overlapping the stages) also imports :func:`_main_entry_module`. One started
+    by :func:`run_jobs` itself does not: the workers import it side by side instead of
+    waiting for the server to."""
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(_PRELOAD + _main_entry_module())
+    ctx.set_forkserver_preload(_PRELOAD + (_main_entry_module() if early else []))
     return ctx
 
 
 def start_workers() -> None:
-    """Start the forkserver now (it imports :data:`_PRELOAD` in the background), so that
+    """Start the forkserver now (it imports :data:`_PRELOAD` and the module of
+    :func:`_main_entry_module` in the background), so that
     the pool of :func:`run_jobs` later starts without importing anything."""
     if default_workers() > 1:
         from multiprocessing import forkserver
-        _context()
+        _context(early=True)
         forkserver.ensure_running()
 
 
