@@ -90,8 +90,8 @@ def on_mesh(fn: Callable, mesh, split: Collection[int]) -> Callable:
 
 def per_device(fn: Callable, mesh, split: Collection[int], **jit_options) -> Callable:
     """:func:`on_mesh` of ``fn``, jitted with ``jit_options`` and :data:`SAME_PROGRAM`."""
-    import jax
-    return jax.jit(on_mesh(fn, mesh, split), compiler_options=SAME_PROGRAM, **jit_options)
+    from eqscan._compile import jit
+    return jit(on_mesh(fn, mesh, split), compiler_options=SAME_PROGRAM, **jit_options)
 
 
 def assemble(mesh, parts: Sequence[Any]):

@@ -10,7 +10,7 @@ prefix names fails that test until it is placed here.
 
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("base", ("eqscan._settings", "eqscan._cache", "eqscan._layers", "eqscan.progress",
-              "eqscan._devices", "eqscan.timings", "eqscan._traced",
+              "eqscan._devices", "eqscan.timings", "eqscan._traced", "eqscan._compile",
               "eqscan.background")),
     ("tables", ("eqscan.model.tables", "eqscan.model.spline")),
     ("aero", ("eqscan.model.aero",)),

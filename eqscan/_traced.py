@@ -16,7 +16,8 @@ backend, the x64 flag, and the structure, shapes and dtypes of the arguments. Cl
 arrays must be determined by ``key`` (the fitted tables are, by their hash), and so must
 any code outside eqscan that the function calls. Files live in
 ``<compilation cache dir>/eqscan_traced/``; without a compilation cache directory (e.g.
-``EQSCAN_JAX_CACHE=off``) :func:`persistent_jit` is plain :func:`jax.jit`.
+``EQSCAN_JAX_CACHE=off``) :func:`persistent_jit` is plain :func:`eqscan._compile.jit`
+(``jax.jit`` with eqscan's compiler options, as every kernel here).
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ from pathlib import Path
 
 import jax
 import numpy as np
+
+from eqscan._compile import jit
 
 _SUBDIR = "eqscan_traced"
 
@@ -59,11 +62,11 @@ def qualified_name(fn) -> str | None:
 
 
 def jit_of(impl: Callable, name: str, *fns: Callable | None) -> Callable:
-    """``jax.jit(partial(impl, *fns))``, one per process for the same ``impl`` and ``fns``
-    (so callers may ask for it at every call), kept traced across processes
-    (:func:`persistent_jit`, keyed by the functions' :func:`qualified_name`) when each of
-    ``fns`` is a module-level function of eqscan or None and everything else ``impl``
-    needs is argument data."""
+    """``jit(partial(impl, *fns))`` (:func:`eqscan._compile.jit`), one per process for the
+    same ``impl`` and ``fns`` (so callers may ask for it at every call), kept traced across
+    processes (:func:`persistent_jit`, keyed by the functions' :func:`qualified_name`) when
+    each of ``fns`` is a module-level function of eqscan or None and everything else
+    ``impl`` needs is argument data."""
     return _jit_of(impl, name, fns)
 
 
@@ -72,7 +75,7 @@ def _jit_of(impl: Callable, name: str, fns: tuple) -> Callable:
     names = tuple("None" if fn is None else qualified_name(fn) for fn in fns)
     partial = functools.partial(impl, *fns)
     if None in names:
-        return jax.jit(partial)
+        return jit(partial)
     return persistent_jit(partial, name, names)
 
 
@@ -87,10 +90,10 @@ def _signature(leaves) -> tuple:
 
 
 def persistent_jit(fn: Callable, name: str, key: tuple[Hashable, ...] | None) -> Callable:
-    """``jax.jit(fn)``, traced once per argument signature across processes (module
-    docstring). ``fn`` takes and returns PyTrees of arrays; ``name`` and ``key`` identify
-    it and everything it closes over (``key = None``: nothing does; plain ``jax.jit``)."""
-    jitted = jax.jit(fn)
+    """``jit(fn)`` (:func:`eqscan._compile.jit`), traced once per argument signature across
+    processes (module docstring). ``fn`` takes and returns PyTrees of arrays; ``name`` and ``key`` identify
+    it and everything it closes over (``key = None``: nothing does; plain ``jit``)."""
+    jitted = jit(fn)
     if key is None or importlib.util.find_spec("flatbuffers") is None:  # jax.export needs it
         return jitted
     loaded: dict[tuple, Callable] = {}
@@ -130,7 +133,7 @@ def persistent_jit(fn: Callable, name: str, key: tuple[Hashable, ...] | None) ->
 
 
 def prepare(fn: Callable, *args) -> None:
-    """Compile ``fn`` (a :func:`persistent_jit` or :func:`jax.jit` function) for the
+    """Compile ``fn`` (a :func:`persistent_jit` or :func:`eqscan._compile.jit` function) for the
     signature of ``args`` without running it (e.g. in another thread, ahead of the call)."""
     if hasattr(fn, "prepare"):
         fn.prepare(*args)
@@ -160,7 +163,7 @@ def _load_or_export(jitted, directory: Path, name: str, key: tuple, in_tree, lea
     except Exception:           # none stored, or unreadable (truncated, other jax): export
         exported, out_tree = _export(jitted, in_tree, leaves)
         _store(path, exported.serialize(), out_tree)
-    return jax.jit(exported.call), out_tree
+    return jit(exported.call), out_tree
 
 
 def _export(jitted, in_tree, leaves):

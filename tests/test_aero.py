@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
+from eqscan._compile import jit
 from eqscan.model.aero import (FLAG_ALPHA, FLAG_BETA, FLAG_LEF_ALPHA, coefficients,
                                coefficients_on_grid, range_flags)
 from eqscan.model.tables import TABLE_SPECS
@@ -54,7 +55,7 @@ def test_build_up_matches_independent_transcription(tables, aero_linear, rng):
     V, x_cg = rng.uniform(50, 200, n), 0.3
     ref = _reference_totals(tables, alpha, beta, de, da, dr, lef, p, q, r, V, x_cg)
 
-    @jax.jit
+    @jit
     def totals(alpha, beta, da, de, dr, lef, p, q, r, V):
         c = coefficients(aero_linear, jnp.deg2rad(alpha), jnp.deg2rad(beta), da, de, dr, lef,
                          x_cg, 3.450336 / 9.144)
@@ -68,9 +69,9 @@ def test_grid_path_equals_point_path(aero, rng):
     alpha = jnp.deg2rad(jnp.linspace(-25, 95, 61))
     beta = jnp.deg2rad(jnp.linspace(-33, 33, 23))
     lef = 1.38 * jnp.rad2deg(alpha) + 1.45
-    grid = jax.jit(coefficients_on_grid)(aero, alpha, beta, 3.0, -7.0, 5.0, lef, 0.31, 0.377)
+    grid = jit(coefficients_on_grid)(aero, alpha, beta, 3.0, -7.0, 5.0, lef, 0.31, 0.377)
     A, B = jnp.meshgrid(alpha, beta, indexing="ij")
-    pts = jax.jit(coefficients)(aero, A, B, 3.0, -7.0, 5.0, 1.38 * jnp.rad2deg(A) + 1.45,
+    pts = jit(coefficients)(aero, A, B, 3.0, -7.0, 5.0, 1.38 * jnp.rad2deg(A) + 1.45,
                                 0.31, 0.377)
     for g, p in zip(grid, pts):
         np.testing.assert_allclose(jnp.broadcast_to(g, A.shape), p, atol=1e-13)
@@ -86,11 +87,11 @@ def test_range_flags(aero):
 
 def test_jacfwd_equals_jacrev_and_finite_differences(aero, rng):
     """Each of f, jacfwd(f), jacrev(f) compiled once (op by op they cost ~30 s CPU)."""
-    @jax.jit
+    @jit
     def f(z):
         c = coefficients(aero, z[0], z[1], z[2], z[3], z[4], z[5])
         return jnp.stack(c.totals(0.01, 0.02, -0.01))
-    jacfwd, jacrev = jax.jit(jax.jacfwd(f)), jax.jit(jax.jacrev(f))
+    jacfwd, jacrev = jit(jax.jacfwd(f)), jit(jax.jacrev(f))
     for _ in range(5):
         z = jnp.array([np.deg2rad(rng.uniform(-15, 85)), np.deg2rad(rng.uniform(-28, 28)),
                        rng.uniform(-20, 20), rng.uniform(-20, 20), rng.uniform(-25, 25),

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from eqscan._compile import jit
 from eqscan._settings import ConfigError
 from eqscan.continuation import continue_branch
 from eqscan.continuation import aircraft_bifurcation as ab
@@ -71,8 +72,8 @@ def test_start_that_is_not_an_equilibrium_is_refused(aero, aircraft):
         ab.control_problem(make_problem(aero, aircraft), start, "de_deg")
 
 
-_rhs = jax.jit(lambda aero, P, x, u, C_T: eom.rhs(aero, P, x, eom.Controls(*u), C_T))
-_rhs_si = jax.jit(lambda aero, ac, X, u, T: eom_si.rhs_si(aero, ac, X, eom.Controls(*u), T),
+_rhs = jit(lambda aero, P, x, u, C_T: eom.rhs(aero, P, x, eom.Controls(*u), C_T))
+_rhs_si = jit(lambda aero, ac, X, u, T: eom_si.rhs_si(aero, ac, X, eom.Controls(*u), T),
                   static_argnums=1)
 
 

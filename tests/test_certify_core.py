@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import eqscan  # noqa: F401  (float64)
+from eqscan._compile import jit
 from eqscan.certify import cells as cl
 from eqscan.certify import dual as du
 from eqscan.certify import interval as iv
@@ -112,7 +113,7 @@ def _box_enclosure_2d(aero, T, lo, hi):
     return cl.bernstein_range_2d(c, e, sa.L3, sb.L3), sa.inside & sb.inside
 
 
-_evaluate = jax.jit(evaluate)         # the fit's point values, compiled once per shape
+_evaluate = jit(evaluate)         # the fit's point values, compiled once per shape
 
 
 def _boxes_in_cells(aero, n, frac):

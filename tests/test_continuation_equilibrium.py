@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
+from eqscan._compile import jit
 from eqscan._settings import ConfigError
 from eqscan.continuation import EndStatus, StepStatus
 from eqscan.continuation import equilibrium as eqc
@@ -34,12 +35,12 @@ CW_SHORT = 0.3
 SHORT = eqc.EquilibriumContinuationSettings(param_max=CW_SHORT, stop_on_leaving=False)
 
 
-@jax.jit
+@jit
 def _rhs(aero, P, x, u3, C_T, C_W):
     return eom.rhs(aero, P, x, eom.Controls(*u3), C_T, C_W)
 
 
-@jax.jit
+@jit
 def _jacobian(aero, P, x, C_T):
     return jax.jacfwd(lambda y: eom.rhs(aero, P, y, eom.Controls(), C_T))(x)
 
@@ -104,7 +105,7 @@ def test_residual_of_eom_rhs_with_stored_thrust_at_every_point(short, aero, airc
 
 
 def test_dimensional_model_with_thrust_vanishes_at_branch_points(short, aero, aircraft):
-    f = jax.jit(lambda X, u, T: eom_si.rhs_si(aero, aircraft, X, u, T))
+    f = jit(lambda X, u, T: eom_si.rhs_si(aero, aircraft, X, u, T))
     checked = 0
     for b in short.values():
         for x, u, T, V in zip(b.state[1:], b.controls_deg[1:], b.T_N[1:], b.V_e_mps[1:]):

@@ -18,6 +18,7 @@ import pytest
 from scipy.interpolate import CubicSpline
 from scipy.optimize import root
 
+from eqscan._compile import jit
 from eqscan._settings import ConfigError
 from eqscan.continuation import EndStatus
 from eqscan.continuation import equilibrium as eqc
@@ -67,7 +68,7 @@ def branches(problem, start):
     return out
 
 
-@jax.jit
+@jit
 def _rhs(aero, P, x, u3, C_T):
     return eom.rhs(aero, P, x, eom.Controls(*u3), C_T)
 
@@ -158,7 +159,7 @@ def test_newton_at_fixed_values_gives_the_continued_equilibria(branches, problem
     X0 = np.asarray(eom_si.nondim_to_si(aircraft, jnp.asarray(x0), V0))
     j = ("da_deg", "de_deg", "dr_deg").index(name)
 
-    @jax.jit
+    @jit
     def f(unknowns, value):
         u = jnp.zeros(3).at[j].set(value)
         if name == "de_deg":        # speed held: thrust is the tenth unknown
@@ -168,7 +169,7 @@ def test_newton_at_fixed_values_gives_the_continued_equilibria(branches, problem
         rates = eom_si.rhs_si(aero, aircraft, X, eom.Controls(*u), T)
         return eom_si.si_rate_to_nondim(aircraft, rates, X[0])
 
-    jac = jax.jit(jax.jacfwd(f))
+    jac = jit(jax.jacfwd(f))
     guess = np.append(X0[1:], T0) if name == "de_deg" else X0
     hold, _, _ = CASES[name]
     for value in (-2.5, 1.0, 2.5):

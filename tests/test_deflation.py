@@ -1,6 +1,7 @@
 """Deflation (Farrell et al. 2015) and the completeness estimates, on problems with known answers."""
 
 import eqscan  # noqa: F401  (float64)
+from eqscan._compile import jit
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -78,7 +79,7 @@ def test_deflated_residual_is_the_factor_times_f_with_periodic_chords():
     x = np.array([[0.0], [0.3], [1.7], [2.5 + 2 * np.pi + 0.1]])     # 0: where padding sat
     for periodic in ((), (0,)):
         g = deflated_system(_system(periodic), roots, power=3.0, shift=0.5)
-        got = np.asarray(jax.jit(jax.vmap(lambda xi: g.residual(xi, *g.args)))(x))[:, 0]
+        got = np.asarray(jit(jax.vmap(lambda xi: g.residual(xi, *g.args)))(x))[:, 0]
         f = np.asarray(jax.vmap(lambda xi: _f(xi, DELTA))(x))[:, 0]
         M = deflation_factor(x, roots, np.ones(1), periodic, power=3.0, shift=0.5)
         assert np.all(np.isfinite(got)) and np.allclose(got, M * f, rtol=1e-12)

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from eqscan._compile import jit
 from eqscan.model import eom, eom_si
 
 
@@ -18,8 +19,8 @@ def _random_case(rng, ac):
 
 
 def test_nondimensional_equals_dimensional_at_random_states(aero, aircraft, rng):
-    f_nd = jax.jit(lambda P, x, u, ct: eom.rhs(aero, P, x, u, ct))
-    f_si = jax.jit(lambda X, u, T: eom_si.rhs_si(aero, aircraft, X, u, T))
+    f_nd = jit(lambda P, x, u, ct: eom.rhs(aero, P, x, u, ct))
+    f_si = jit(lambda X, u, T: eom_si.rhs_si(aero, aircraft, X, u, T))
     worst = 0.0
     for _ in range(150):
         V_e, x, u, C_T = _random_case(rng, aircraft)
@@ -35,7 +36,7 @@ def test_gravity_and_engine_terms_are_exercised(aero, aircraft, rng):
     """The agreement above must not hold with a wrong gravity or engine term."""
     V_e, x, u, C_T = _random_case(rng, aircraft)
     P = aircraft.nondim(aircraft.CW_from_speed(V_e))
-    rhs = jax.jit(eom.rhs)                  # compiled (twice: C_W given or not), not op by op
+    rhs = jit(eom.rhs)                  # compiled (twice: C_W given or not), not op by op
     a = rhs(aero, P, x, u, C_T)
     wrong_h = rhs(aero, P.__class__(**{**P.__dict__, "h": -P.h}), x, u, C_T)
     assert jnp.max(jnp.abs(a - wrong_h)[3:6]) > 1e-8
@@ -46,8 +47,8 @@ def test_gravity_and_engine_terms_are_exercised(aero, aircraft, rng):
 def test_rhs_jacobian_forward_reverse_and_fd(aero, aircraft, rng):
     V_e, x, u, C_T = _random_case(rng, aircraft)
     P = aircraft.nondim(aircraft.CW_from_speed(V_e))
-    f = jax.jit(lambda z: eom.rhs(aero, P, z, u, C_T))     # compiled once, not op by op
-    jf, jr = jax.jit(jax.jacfwd(f))(x), jax.jit(jax.jacrev(f))(x)
+    f = jit(lambda z: eom.rhs(aero, P, z, u, C_T))     # compiled once, not op by op
+    jf, jr = jit(jax.jacfwd(f))(x), jit(jax.jacrev(f))(x)
     np.testing.assert_allclose(jf, jr, rtol=1e-11, atol=1e-13)
     h = 1e-6
     fd = jnp.stack([(f(x + h * e) - f(x - h * e)) / (2 * h) for e in jnp.eye(10)], axis=1)

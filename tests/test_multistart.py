@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from eqscan._compile import jit
 from eqscan._settings import ConfigError
 from eqscan.io.checkpoint import ChunkStore, run_chunks
 from eqscan.io.multistart_file import read_multistart, save_multistart
@@ -140,9 +141,9 @@ def f16(aero, aircraft):
 def model(aero, aircraft):
     """Jitted independent checks (compiled once): eom.rhs, its Jacobian, eom_si.rhs_si."""
     u = eom.Controls()
-    return {"rhs": jax.jit(lambda P, x, C_T: eom.rhs(aero, P, x, u, C_T)),
-            "jac": jax.jit(lambda P, x, C_T: jax.jacfwd(lambda y: eom.rhs(aero, P, y, u, C_T))(x)),
-            "rhs_si": jax.jit(lambda X, T: eom_si.rhs_si(aero, aircraft, X, u, T))}
+    return {"rhs": jit(lambda P, x, C_T: eom.rhs(aero, P, x, u, C_T)),
+            "jac": jit(lambda P, x, C_T: jax.jacfwd(lambda y: eom.rhs(aero, P, y, u, C_T))(x)),
+            "rhs_si": jit(lambda X, T: eom_si.rhs_si(aero, aircraft, X, u, T))}
 
 
 def test_small_grid_has_the_requested_starts(f16):

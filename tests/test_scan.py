@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from eqscan._compile import jit
 from eqscan.model import eom, eom_si
 from eqscan.scan.driver import ScanSettings, scan
 from eqscan.scan.grid import (BLOCK_POINTS, FLAG_COS_ALPHA, FLAG_OUT_OF_TABLE, UNUSABLE,
@@ -32,9 +33,9 @@ def _state(y):
 
 # the complete model's rows and the reduced formulas, compiled once for the point checks
 # below (op by op they cost ~30 s CPU)
-_rhs_speed_balanced = jax.jit(eom.rhs_speed_balanced)
-_body_coefficients = jax.jit(eom.body_coefficients)
-_reduced_at_points = jax.jit(reduced_at_points)
+_rhs_speed_balanced = jit(eom.rhs_speed_balanced)
+_body_coefficients = jit(eom.body_coefficients)
+_reduced_at_points = jit(reduced_at_points)
 
 
 def test_eqs_10_11_follow_from_the_complete_model(aero, aircraft, rng):
@@ -176,7 +177,7 @@ def test_jit_and_non_jit_agree(aero, aircraft):
     P = aircraft.nondim(0.0)
     a, b = jnp.deg2rad(jnp.array([35.0, 50.0])), jnp.deg2rad(jnp.array([5.0, -7.0]))
     f = lambda a, b: reduced_at_points(aero, P, a, b, eom.Controls(1.0, -2.0, 3.0))
-    jitted = jax.jit(f)(a, b)
+    jitted = jit(f)(a, b)
     with jax.disable_jit():
         plain = f(a, b)
     for x, y in zip(jitted, plain):

@@ -4,6 +4,7 @@ import itertools
 import os
 
 import eqscan  # noqa: F401  (float64)
+from eqscan._compile import jit
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -196,7 +197,7 @@ def circle_hyperbola(x):
 
 
 def test_newton_converges_quadratically_to_1e13():
-    run = jax.jit(lambda x0, k, tol: newton(circle_hyperbola, x0, tol=tol, max_iter=k))
+    run = jit(lambda x0, k, tol: newton(circle_hyperbola, x0, tol=tol, max_iter=k))
     x0 = jnp.array([2.0, 0.3])
     res = [float(run(x0, k, 0.0).residual_norm) for k in range(1, 9)]
     pairs = [(a, b) for a, b in zip(res, res[1:]) if 1e-14 < b and a < 1e-1]
@@ -207,7 +208,7 @@ def test_newton_converges_quadratically_to_1e13():
 
 def test_newton_jit_vmap_and_eager_agree():
     starts = jnp.array([[2.0, 0.3], [0.3, 2.0], [-2.0, -0.5], [1.0, 1.0]])
-    batch = jax.jit(jax.vmap(lambda x0: newton(circle_hyperbola, x0)))(starts)
+    batch = jit(jax.vmap(lambda x0: newton(circle_hyperbola, x0)))(starts)
     for i in (2,):
         one = newton(circle_hyperbola, starts[i])
         assert int(one.status) == int(batch.status[i]) == Status.CONVERGED

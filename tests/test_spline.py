@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import RegularGridInterpolator
 
+from eqscan._compile import jit
 from eqscan.model.spline import AxisBasis, evaluate, smooth_clip, weights
 from eqscan.model.tables import TABLE_SPECS
 
@@ -28,21 +29,21 @@ def test_first_derivative_continuous_across_every_knot(tables, axis_name, rng):
     basis = AxisBasis.build(knots, "c1")
     y = jnp.asarray(rng.normal(size=knots.size))
     f = lambda x: weights(basis, x) @ y
-    df = jax.jit(jax.vmap(jax.grad(f)))        # compiled once, not op by op
+    df = jit(jax.vmap(jax.grad(f)))        # compiled once, not op by op
     eps = 1e-7
     left, right = df(jnp.asarray(knots) - eps), df(jnp.asarray(knots) + eps)
     scale = np.abs(np.diff(y)).max() / np.diff(knots).min()
     assert np.max(np.abs(left - right)) < 1e-5 * scale
     # the test can fail: the linear fit has slope jumps at interior knots
     lin = AxisBasis.build(knots, "linear")
-    dl = jax.jit(jax.vmap(jax.grad(lambda x: weights(lin, x) @ y)))
+    dl = jit(jax.vmap(jax.grad(lambda x: weights(lin, x) @ y)))
     assert np.max(np.abs(dl(jnp.asarray(knots[1:-1]) - eps) - dl(jnp.asarray(knots[1:-1]) + eps))) > 1e-3
 
 
 def test_table_derivatives_continuous_in_2d(tables, rng):
     bases = _bases(tables, "cz_lef", "c1")
     T = jnp.asarray(tables.tables["cz_lef"])
-    grad = jax.jit(jax.grad(lambda a, b: evaluate(bases, T, a, b), argnums=(0, 1)))
+    grad = jit(jax.grad(lambda a, b: evaluate(bases, T, a, b), argnums=(0, 1)))
     for a in tables.axes["ALPHA2"]:
         b = rng.uniform(-30, 30)
         ga = [grad(a + s, b)[0] for s in (-1e-7, 1e-7)]
@@ -74,7 +75,7 @@ def test_hold_extrapolation_is_c1_and_bounded(tables, rng):
     basis = AxisBasis.build(knots)
     y = jnp.asarray(rng.normal(size=knots.size))
     f = lambda x: weights(basis, x) @ y
-    df = jax.jit(jax.grad(f))
+    df = jit(jax.grad(f))
     for edge in (knots[0], knots[-1]):
         assert abs(df(edge - 1e-8) - df(edge + 1e-8)) < 1e-6
     far = jax.vmap(f)(jnp.array([45 + 5.0, 60.0, 90.0, 1e4]))
@@ -85,7 +86,7 @@ def test_hold_extrapolation_is_c1_and_bounded(tables, rng):
 def test_smooth_clip_c1_and_exact_beyond_blend():
     x = jnp.linspace(-3, 28, 3101)
     y = smooth_clip(x, 0.0, 25.0, 1.0)
-    dy = jax.jit(jax.vmap(jax.grad(lambda z: smooth_clip(z, 0.0, 25.0, 1.0))))(x)
+    dy = jit(jax.vmap(jax.grad(lambda z: smooth_clip(z, 0.0, 25.0, 1.0))))(x)
     assert np.all(np.abs(np.diff(dy)) < 0.01)        # no slope jump on a 0.01 grid
     np.testing.assert_array_equal(y[x <= -1.0], 0.0)
     np.testing.assert_array_equal(y[x >= 26.0], 25.0)

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._compile import jit
 from eqscan.bench.numpy_model import NumpyGridModel, ScipyPointModel
 from eqscan.bench.timing import first_then_repeat, rate, repeat
 from eqscan.model.eom import Controls
@@ -117,7 +118,7 @@ def numpy_agreement(aero, P, model: NumpyGridModel, grid) -> dict:
 
 def _stage_fns(aero):
     """The three compiled stages of ``make_block_fn`` (fresh jit objects: fresh compiles)."""
-    return tuple(jax.jit(stage) for stage in block_stages(aero))
+    return tuple(jit(stage) for stage in block_stages(aero))
 
 
 _COUNTED_OPS = ("multiply", "add", "subtract", "divide", "sqrt", "select", "compare")
@@ -175,8 +176,8 @@ def cost_per_point(aero, P, n_rows: int, n_beta: int, fresh: bool = True) -> dic
 
 def single_program(aero, P, n_points: float, repeats: int, chunk_rows: int) -> dict:
     """Ablation: the same block as ONE XLA program (the pre-split formulation)."""
-    one = jax.jit(jax.vmap(lambda a, b, u3, P: block_fields(aero, P, a, b, Controls.from_vector(u3)),
-                           in_axes=(None, None, 0, None)))
+    one = jit(jax.vmap(lambda a, b, u3, P: block_fields(aero, P, a, b, Controls.from_vector(u3)),
+                       in_axes=(None, None, 0, None)))
     a, b = grid_axes_deg(n_points)
     beta = jnp.deg2rad(jnp.asarray(b))
     U = jnp.zeros((1, 3))

@@ -22,13 +22,14 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from eqscan._compile import jit
 from eqscan.certify import interval as iv
 from eqscan.certify.interval import Interval
 
 
 def _kernel(op):
     """``op`` jitted: a few interval operations, compiled once per operand shape."""
-    return jax.jit(op)
+    return jit(op)
 
 
 @jax.tree_util.register_dataclass

@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._compile import jit
 from eqscan.certify import cells as cl
 from eqscan.certify import dual as du
 from eqscan.certify import interval as iv
@@ -250,7 +251,7 @@ def _variables(lo, hi):
     return Dual.variable(lo[:, 0], hi[:, 0], 0, 2), Dual.variable(lo[:, 1], hi[:, 1], 1, 2)
 
 
-@jax.jit
+@jit
 def _tables_stage(prob: F16Problem, lo, hi):
     return coefficients_on_boxes(prob, *_variables(lo, hi), lo, hi)
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._compile import jit
 from eqscan.certify import dual as du
 from eqscan.certify.dual import Dual
 from eqscan.certify.interval import Interval
@@ -38,7 +38,7 @@ def enclosure(narrow, lo, hi, label) -> Enclosure:
     return Enclosure(F, J, jnp.zeros(n, bool), jnp.ones(n, bool), jnp.zeros(n, jnp.int32))
 
 
-STEP = make_step(jax.jit(enclosure))
+STEP = make_step(jit(enclosure))
 
 
 def tiling():

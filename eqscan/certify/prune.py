@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._compile import jit
 from eqscan._settings import check_settings, setting
 from eqscan.certify import interval as iv
 from eqscan.certify.interval import Interval
@@ -138,7 +139,7 @@ def make_step(fn: Callable[..., Enclosure]):
     return step
 
 
-@jax.jit
+@jit
 def _decide_both(both: Enclosure, lo, hi):
     n = lo.shape[0]
     enc, at_c = (jax.tree_util.tree_map(lambda a: a[s], both)

@@ -29,10 +29,10 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._compile import jit
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan.continuation.aircraft_parameters import CONTROLS, THETA_INDEX, parameter_spec
 from eqscan.continuation.curves import Curve, continue_fold, continue_hopf
@@ -173,7 +173,7 @@ def _eig_jit_impl(eig_fn, x, lam, c):
     return eig_fn(x, lam, c)
 
 
-_eig_jit = jax.jit(_eig_jit_impl, static_argnums=0)
+_eig_jit = jit(_eig_jit_impl, static_argnums=0)
 
 
 def control_problem(problem: EquilibriumProblem, start: EquilibriumStart, parameter: str,

@@ -52,6 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import eqscan  # noqa: F401  (float64)
+from eqscan._compile import jit
 from eqscan.continuation.arclength import SolvedPoint, _checked_scale, _Solver, continue_branch
 from eqscan.continuation.branch import Branch, EndStatus, SpecialPoint, StepStatus
 from eqscan.continuation.diagram import join_branches
@@ -140,7 +141,7 @@ class Curve:
 
 # ------------------------------------------------------------------ test functions
 
-@functools.partial(jax.jit, static_argnames=("system",))
+@functools.partial(jit, static_argnames=("system",))
 def _fold_tests_one(system, X, p2, border, args):
     x, v, p = system.split(X, p2)
     g = lambda y: system.f(y, p, *args)  # noqa: E731
@@ -171,7 +172,7 @@ def _rest_product_test(ev: np.ndarray, kappa: float) -> float:
     return float(np.prod(rest).real) if rest.size else 1.0
 
 
-@functools.partial(jax.jit, static_argnames=("system",))
+@functools.partial(jit, static_argnames=("system",))
 def _bp_test_one(system, X, p2, t, x_scale, border, args):
     """``det [G_Z; t^T]`` in the scaled space of the curve."""
     def g(z):

@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 
 import eqscan  # noqa: F401  (float64)
+from eqscan._compile import jit
 
 
 def _real_form(g, x, dirs):
@@ -61,7 +62,7 @@ def _hopf_vectors(a, omega_hint):
     return q, p, jnp.abs(ev[k].imag)
 
 
-@functools.partial(jax.jit, static_argnames=("f",))
+@functools.partial(jit, static_argnames=("f",))
 def first_lyapunov(f, x, lam, args, omega_hint):
     """``(l1, omega)`` of ``x' = f(x, lam, *args)`` at a Hopf point ``x`` (``lam`` any PyTree).
 

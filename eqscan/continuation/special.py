@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import eqscan  # noqa: F401  (float64)
+from eqscan._compile import jit
 from eqscan.continuation.branch import SpecialPoint, StepStatus
 from eqscan.continuation.lyapunov import first_lyapunov
 
@@ -134,7 +135,7 @@ def _locate_hopf(solver, pair, solve_at, a, b, ds, index) -> SpecialPoint:
     return _special("hopf", index, s, pt, ok, solver.x_scale, detail)
 
 
-@functools.partial(jax.jit, static_argnames=("f",))
+@functools.partial(jit, static_argnames=("f",))
 def _branch_point_newton(f, z0, x_scale, args, tol, max_iter):
     """Newton on ``(G(z) + beta phi, G_z^T phi, phi . phi_0 - 1) = 0`` from ``z0``, ``beta = 0``.
 

@@ -25,9 +25,10 @@ import jax.numpy as jnp
 import numpy as np
 
 import eqscan  # noqa: F401  (float64)
+from eqscan._compile import jit
 
 
-@functools.partial(jax.jit, static_argnames=("f",))
+@functools.partial(jit, static_argnames=("f",))
 def _bifurcation_coefficients(f, z, x_scale, args):
     """``(phi (2, n + 1), C (2, 2), singular values of G_z)`` at ``z`` (scaled space)."""
     def g(z):

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan._compile import jit
 from eqscan._cache import cached, fit_key
 from eqscan._devices import assemble, per_device, pieces
 from eqscan._traced import persistent_jit
@@ -204,7 +205,7 @@ def _build_block_fn(aero: AeroModel, key: tuple | None = None):
     ``key`` (:func:`eqscan._traced.persistent_jit`), the third jitted in place."""
     axes, raw, masked = block_stages(aero)
     return _chain(persistent_jit(axes, "scan_axes", key), persistent_jit(raw, "scan_raw", key),
-                  jax.jit(masked, donate_argnums=0))     # in place
+                  jit(masked, donate_argnums=0))         # in place
 
 
 def _build_block_fn_on(aero: AeroModel, mesh):

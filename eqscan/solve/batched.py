@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from eqscan._compile import jit
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan._traced import persistent_jit, qualified_name
 from eqscan.solve.newton import (armijo_accepts, backtrack, check_square, cho_solve_small,
@@ -365,7 +366,7 @@ def _advance_impl(lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n
     return lax.while_loop(busy, step, (jnp.int32(0), p))[1]
 
 
-_advance = jax.jit(_advance_impl, static_argnames="st", donate_argnums=(0, 1))
+_advance = jit(_advance_impl, static_argnames="st", donate_argnums=(0, 1))
 
 
 @functools.lru_cache(maxsize=64)

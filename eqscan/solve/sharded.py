@@ -20,6 +20,7 @@ from collections.abc import Callable, Sequence
 import jax
 import numpy as np
 
+from eqscan._compile import jit
 from eqscan._devices import SAME_PROGRAM, assemble, device_mesh, on_mesh, pieces, replicate
 from eqscan.solve.batched import (POOL_ARGS, BatchResult, BatchSettings, _advance_impl,
                                   pool_rounds, share_bounds, solve_batch)
@@ -44,7 +45,7 @@ def solve_batch_on_devices(f: Callable, x0, args=(), *, devices: Sequence,
                          for name in ("x", "status", "iterations", "residual_norm")))
 
 
-@functools.partial(jax.jit, static_argnames=("st", "mesh"), donate_argnums=(0, 1),
+@functools.partial(jit, static_argnames=("st", "mesh"), donate_argnums=(0, 1),
                    compiler_options=SAME_PROGRAM)
 def _advance_on(lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n_iter, scale,
                 args, case_args, tl, *, st, mesh):
