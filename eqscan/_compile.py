@@ -5,8 +5,9 @@ For eqscan's kernels (the F-16 model through 43 spline tables, its forward-mode 
 Newton and Levenberg–Marquardt loops) its older IR emitters
 (``xla_cpu_use_fusion_emitters = false``) compile them in 0.5–0.7 of the time, and the
 code runs as fast: the multistart's lane pool, the scan's blocks and the refinement
-kernels were measured no slower (docs/performance.md, "Compile options"). Cold runs and the
-test suite, which compile, are about a third shorter.
+kernels were measured no slower (docs/performance.md, "Round two, 2026-12-24, evening:
+XLA's compile options"). A cold study's compilation is about halved (its wall time 72 →
+62 s on 2 cores); the test suite, which compiles from an empty cache, is 10 % shorter.
 
 Both emitters produce IEEE float64 arithmetic (no fast-math either way), but they may
 expand a function such as ``exp`` or ``atan2`` differently in the last bits, so every
@@ -45,9 +46,9 @@ def jit(fn: Callable | None = None, /, **options) -> Callable:
     """``jax.jit(fn, **options)`` with :func:`compiler_options` merged under the caller's
     ``compiler_options``; usable as ``@jit`` and ``functools.partial(jit, ...)``. The
     ``jax.jit`` object is made at the first call or attribute use (``lower``, ``trace``).
-    Called on tracers (inside another kernel being traced) it is a plain ``jax.jit``
-    without compiler options, which JAX accepts only at the top level: the kernel that
-    calls it is the one compiled."""
+    Called on tracers (inside another kernel being traced, or under ``vmap``/``grad``
+    outside one) it is a plain ``jax.jit`` without compiler options, which JAX accepts
+    only at the top level: inside a kernel, the kernel that calls it is the one compiled."""
     if fn is None:
         return functools.partial(jit, **options)
     return _Jit(fn, options)
