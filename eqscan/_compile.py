@@ -45,7 +45,8 @@ def compiler_options() -> dict[str, object]:
 def jit(fn: Callable | None = None, /, **options) -> Callable:
     """``jax.jit(fn, **options)`` with :func:`compiler_options` merged under the caller's
     ``compiler_options``; usable as ``@jit`` and ``functools.partial(jit, ...)``. The
-    ``jax.jit`` object is made at the first call or attribute use (``lower``, ``trace``).
+    ``jax.jit`` with the options is made at the first call or attribute use (``lower``,
+    ``trace``).
     Called on tracers (inside another kernel being traced, or under ``vmap``/``grad``
     outside one) it is a plain ``jax.jit`` without compiler options, which JAX accepts
     only at the top level: inside a kernel, the kernel that calls it is the one compiled."""
@@ -55,31 +56,30 @@ def jit(fn: Callable | None = None, /, **options) -> Callable:
 
 
 class _Jit:
-    """A :func:`jax.jit` of ``fn`` made on first use with eqscan's compiler options."""
+    """A :func:`jax.jit` of ``fn`` with eqscan's compiler options, made at first use (the
+    options are asked for then), beside a plain one for calls on tracers."""
 
     def __init__(self, fn: Callable, options: dict):
-        self._fn, self._options = fn, options
-        self._top = self._inner = None
+        options = dict(options)
+        self._given = options.pop("compiler_options", None) or {}
+        self._fn, self._options, self._top = fn, options, None
+        self._inner = jax.jit(fn, **options)   # traced inside another kernel: no options
         self._lock = threading.Lock()       # lane pools' host threads may call it at once
         # name and doc only: a wrapper's __dict__ (functools.wraps copies it) is not ours
         functools.update_wrapper(self, fn, updated=())
 
-    def _get(self, top: bool = True):
-        if (self._top if top else self._inner) is None:
+    def _get(self):
+        if self._top is None:
             with self._lock:
-                options = dict(self._options)
-                given = options.pop("compiler_options", None) or {}
-                if top and self._top is None:
-                    self._top = jax.jit(self._fn, **options,
-                                        compiler_options={**compiler_options(), **given})
-                elif not top and self._inner is None:
-                    self._inner = jax.jit(self._fn, **options)
-        return self._top if top else self._inner
+                if self._top is None:
+                    self._top = jax.jit(self._fn, **self._options,
+                                        compiler_options={**compiler_options(), **self._given})
+        return self._top
 
     def __call__(self, *args, **kwargs):
         nested = any(isinstance(leaf, jax.core.Tracer)
                      for leaf in jax.tree_util.tree_leaves((args, kwargs)))
-        return self._get(top=not nested)(*args, **kwargs)
+        return (self._inner if nested else self._get())(*args, **kwargs)
 
     def __get__(self, obj, objtype=None):
         """Bound as a method, as a function (and ``jax.jit``) is."""
@@ -92,4 +92,4 @@ class _Jit:
         return getattr(self._get(), name)
 
 
-_OWN = frozenset({"_fn", "_options", "_top", "_inner", "_lock"})
+_OWN = frozenset({"_fn", "_options", "_given", "_top", "_inner", "_lock"})
