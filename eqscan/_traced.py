@@ -28,6 +28,7 @@ import importlib.util
 import os
 import pickle
 import threading
+import weakref
 from collections.abc import Callable, Hashable
 from pathlib import Path
 
@@ -85,8 +86,66 @@ def _directory() -> Path | None:
 
 
 def _signature(leaves) -> tuple:
-    return tuple((np.shape(x), str(jax.numpy.result_type(x)),
-                  bool(getattr(x, "weak_type", False))) for x in leaves)
+    """((shape, canonical dtype name, weak type), …) of the leaves."""
+    x64 = bool(jax.config.jax_enable_x64)
+    return tuple((np.shape(x), _dtype_name(x, x64), bool(getattr(x, "weak_type", False)))
+                 for x in leaves)
+
+
+def _dtype_name(x, x64: bool) -> str:
+    """``str(jax.numpy.result_type(x))``, memoised per dtype for arrays (that costs ≈ 4 µs a
+    leaf, and a kernel of the continuation is called hundreds of times with 23 leaves)."""
+    if isinstance(x, jax.Array) and not x.weak_type:      # its dtype as it was made
+        return str(x.dtype)
+    dtype = getattr(x, "dtype", None)
+    return str(jax.numpy.result_type(x)) if dtype is None else _canonical_name(dtype, x64)
+
+
+@functools.cache
+def _canonical_name(dtype, x64: bool) -> str:      # x64: the key of the memo only
+    return str(jax.numpy.result_type(dtype))
+
+
+def _committed(leaves, device) -> list:
+    """The leaves, each a jax.Array committed to ``device``. Those already there are kept;
+    an uncommitted jax.Array (immutable: the fitted tables, a kernel's context) is put
+    there once, its committed twin remembered while it lives (:data:`_PLACED`); the rest
+    go in one ``device_put`` (which costs ≈ 15 µs a leaf, placed already or not: a
+    continuation kernel is called hundreds of times with 23 such leaves)."""
+    sharding = _single_device(device)
+    out, todo = list(leaves), []
+    for i, x in enumerate(leaves):
+        if isinstance(x, jax.Array):
+            if x.committed and x.sharding == sharding:
+                continue
+            ref, twin = _PLACED.get((id(x), device), (None, None))
+            if ref is not None and ref() is x:
+                out[i] = twin
+                continue
+        todo.append(i)
+    for i, y in zip(todo, jax.device_put([leaves[i] for i in todo], device) if todo else ()):
+        out[i] = y
+        if isinstance(leaves[i], jax.Array):
+            _remember(leaves[i], device, y)
+    return out
+
+
+#: (id of an uncommitted jax.Array, device) -> (weak reference to it, its committed twin)
+_PLACED: dict[tuple[int, object], tuple[weakref.ref, jax.Array]] = {}
+
+
+def _remember(x: jax.Array, device, twin: jax.Array) -> None:
+    key = (id(x), device)
+
+    def forget(ref, key=key):           # only our own entry: the id may be taken again
+        if _PLACED.get(key, (None,))[0] is ref:
+            _PLACED.pop(key, None)
+    _PLACED[key] = (weakref.ref(x, forget), twin)
+
+
+@functools.cache
+def _single_device(device) -> jax.sharding.SingleDeviceSharding:
+    return jax.sharding.SingleDeviceSharding(device)
 
 
 def persistent_jit(fn: Callable, name: str, key: tuple[Hashable, ...] | None) -> Callable:
@@ -109,8 +168,7 @@ def persistent_jit(fn: Callable, name: str, key: tuple[Hashable, ...] | None) ->
         # all on the device, committed: the jitted call of an exported module is compiled
         # again for every new mix of committed and uncommitted arguments (measured: a lane
         # pool fed its own outputs compiled twice)
-        leaves = jax.device_put(leaves, jax.config.jax_default_device or jax.devices()[0])
-        return (*loaded[sig], leaves)
+        return (*loaded[sig], _committed(leaves, jax.config.jax_default_device or jax.devices()[0]))
 
     def call(*args):
         if _directory() is None:

@@ -119,6 +119,50 @@ def test_persistent_jit_survives_a_damaged_file(tmp_path, monkeypatch):
     assert traced and float(out.y[0]) == float(jnp.sum(x))   # traced again, right answer
 
 
+def _reference_signature(leaves) -> tuple:
+    """The signature by its definition: JAX's result type of every leaf."""
+    return tuple((np.shape(x), str(jnp.result_type(x)), bool(getattr(x, "weak_type", False)))
+                 for x in leaves)
+
+
+@pytest.mark.filterwarnings("ignore:Explicitly requested dtype")
+def test_the_fast_signature_is_jax_result_type_in_both_precisions():
+    leaves = [1.0, 2, True, np.float32(1), np.int64(3), np.zeros(3), np.zeros((2, 3), np.int32),
+              np.array(5, np.int8), jnp.zeros(4), jnp.asarray(1.0), jnp.zeros(2, jnp.bool_),
+              jnp.array(3) * 1.0, jnp.zeros(3, jnp.uint8), jnp.float32(1.0)]
+    assert _traced._signature(leaves) == _reference_signature(leaves)
+    assert _traced._signature(leaves) != _traced._signature(leaves[:-1] + [np.float64(1.0)])
+    try:
+        jax.config.update("jax_enable_x64", False)     # float64 data seen in float32 mode
+        assert _traced._signature(leaves) == _reference_signature(leaves)
+    finally:
+        jax.config.update("jax_enable_x64", True)
+
+
+def test_leaves_are_committed_to_the_device_and_placed_ones_kept_as_they_are():
+    device = jax.devices()[0]
+    placed = jax.device_put(jnp.arange(3.0), device)
+    leaves = [placed, jnp.arange(2.0), np.ones(4), 2.5]
+    out = _traced._committed(leaves, device)
+    assert out[0] is placed and leaves[1] is not out[1]
+    for x, y in zip(leaves, out):
+        assert isinstance(y, jax.Array) and y.committed and y.devices() == {device}
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert all(a is b for a, b in zip(_traced._committed(out, device), out))
+    again = _traced._committed(leaves, device)     # the uncommitted jax.Arrays: put once
+    assert again[1] is out[1] and again[2] is not out[2]    # numpy may change: put again
+
+
+def test_a_remembered_placement_goes_with_its_array():
+    device = jax.devices()[0]
+    x = jnp.arange(5.0) * 2.0
+    key = (id(x), device)
+    (twin,) = _traced._committed([x], device)
+    assert key in _traced._PLACED and _traced._committed([x], device)[0] is twin
+    del x
+    assert key not in _traced._PLACED
+
+
 def _max_abs_impl(f, x):
     return jnp.max(jnp.abs(f(x)))
 

@@ -484,6 +484,20 @@ def _own_columns(theta, state, V_e: float) -> dict:
     return {"omega_radps": omega, "per_s": 2 * V_e / c if math.isfinite(V_e) else math.nan}
 
 
+def _remembered(describe):
+    """``describe`` that computes each point once: the stop test and the branch's columns
+    describe the same accepted points (keyed by lam and the bytes of x; in the speed
+    family each is a kernel call, ≈ 1 ms)."""
+    seen: dict[tuple, dict] = {}
+
+    def remembered(x, lam):
+        key = (float(lam), np.asarray(x, dtype=float).tobytes())
+        if key not in seen:
+            seen[key] = describe(x, lam)
+        return seen[key]
+    return remembered
+
+
 def _speed_describe(c: _Ctx, spec: ParameterSpec):
     hc = _host(c)
 
@@ -576,7 +590,7 @@ def _formulation(pb: EquilibriumProblem, start: EquilibriumStart,
         c = _ctx(pb.aero, theta0, dtheta, isa, float(spec.name == "C_W"),
                  float(spec.name == "V_e_mps"))
         return _Formulation(_residual_speed, _eigenvalues_speed, c, Z_SCALE, state[1:], lam0,
-                            lam_min, lam_max, note, _speed_describe(c, spec),
+                            lam_min, lam_max, note, _remembered(_speed_describe(c, spec)),
                             "C_W" if spec.name == "C_W" else "speed", spec)
     if spec.name != "thrust_N":
         theta0[_THRUST] = _start_thrust(pb, start)
@@ -587,7 +601,8 @@ def _formulation(pb: EquilibriumProblem, start: EquilibriumStart,
     x0[3:6] *= V_e / V_ref
     c = _ctx(pb.aero, theta0, dtheta, isa, V_ref=V_ref)
     return _Formulation(_residual_thrust, _eigenvalues_thrust, c, X_SCALE, x0, lam0, lam_min,
-                        lam_max, "", _thrust_describe(c, spec), "thrust", spec, V_ref)
+                        lam_max, "", _remembered(_thrust_describe(c, spec)), "thrust", spec,
+                        V_ref)
 
 
 def check_start(form: _Formulation, s: EquilibriumContinuationSettings, what: str) -> float:
