@@ -264,6 +264,18 @@ def test_file_round_trip_and_figure_from_the_file(f16, tmp_path):
     assert png.exists()
 
 
+def test_the_basin_bars_stack_each_groups_fractions_in_the_equilibria_colours():
+    from eqscan.plot.multistart import _stacked_bars
+    frac = np.array([[0.5, 0.0, 0.5], [0.25, 0.25, 0.5]])        # 2 groups, 2 equilibria + grey
+    colours = np.array([[1, 0, 0, 1], [0, 1, 0, 1], [0.75, 0.75, 0.75, 1]], float)
+    bars = _stacked_bars(np.array([10.0, 20.0]), frac, 4.0, colours)
+    boxes = [(p.vertices[:4, 0].min(), p.vertices[:4, 0].max(), p.vertices[:4, 1].min(),
+              p.vertices[:4, 1].max()) for p in bars.get_paths()]
+    assert boxes == [(8, 12, 0, 0.5), (8, 12, 0.5, 1), (18, 22, 0, 0.25), (18, 22, 0.25, 0.5),
+                     (18, 22, 0.5, 1)]                       # the zero share is not drawn
+    np.testing.assert_array_equal(bars.get_facecolors(), colours[[0, 2, 0, 1, 2]])
+
+
 def test_multistart_file_opens_in_xarray(f16, tmp_path):
     xr = pytest.importorskip("xarray")
     pytest.importorskip("h5netcdf")

@@ -192,15 +192,18 @@ def test_figure_jobs_run_in_worker_processes_in_order(capfd):
 
 def test_the_fork_server_imports_the_module_of_a_console_scripts_main(monkeypatch):
     """Each worker runs the parent's main module again; for a console script (``from
-    eqscan.cli import main``) or ``python -m eqscan.cli`` the server imports eqscan.cli
+    eqscan.cli import entry``, or ``main``) or ``python -m eqscan.cli`` the server imports eqscan.cli
     once, so the worker finds it imported; a script with a main of its own, a package's
     ``__main__`` or an interactive session adds nothing."""
     import types
     from eqscan import cli
     from eqscan.plot.parallel import _main_entry_module
     script = types.ModuleType("__main__")
-    script.__file__, script.__spec__, script.main = "/venv/bin/eqscan", None, cli.main
+    script.__file__, script.__spec__, script.entry = "/venv/bin/eqscan", None, cli.entry
     monkeypatch.setitem(__import__("sys").modules, "__main__", script)
+    assert _main_entry_module() == ["eqscan.cli"]           # eqscan's console script
+    del script.entry
+    script.main = cli.main
     assert _main_entry_module() == ["eqscan.cli"]
     script.__spec__ = cli.__spec__          # python -m eqscan.cli: workers re-run eqscan.cli
     assert _main_entry_module() == ["eqscan.cli"]

@@ -39,8 +39,8 @@ from eqscan.continuation.branch import END_STATUS_MEANING, STEP_STATUS_MEANING
 from eqscan.continuation.equilibrium import EquilibriumBranch
 from eqscan._settings import settings_to_dict
 from eqscan.model import eom
-from eqscan.io.hdf5 import (atomic_h5, make_dimension, read_group, set_attrs, write_array,
-                            write_json_attr, write_mask, write_table)
+from eqscan.io.hdf5 import (atomic_h5, make_dimension, read_attrs, read_group, set_attrs,
+                            write_array, write_json_attr, write_mask, write_table)
 from eqscan.io.provenance import provenance, write_provenance
 
 GROUP = "continuation/branches"
@@ -143,6 +143,13 @@ def save_branches(path: str | os.PathLike, branches: Sequence[EquilibriumBranch]
     with atomic_h5(path, overwrite=overwrite) as h5:
         write_provenance(h5, provenance(table_hash))
         write_branches(h5, branches, settings)
+
+
+def read_branch_attrs(path) -> dict[str, dict]:
+    """``{label: attrs}`` of the file's branches (none: {}), without reading their arrays."""
+    with h5py.File(path, "r") as f:
+        g = f.get(GROUP)
+        return {} if g is None else {label: read_attrs(g[label]) for label in g}
 
 
 def read_branches(path_or_group, labels=None) -> dict[str, dict]:

@@ -348,7 +348,8 @@ def _decode_attr(value: Any) -> Any:
     return value
 
 
-def _read_attrs(obj: h5py.HLObject) -> dict[str, Any]:
+def read_attrs(obj: h5py.HLObject) -> dict[str, Any]:
+    """The attributes of a group or dataset, decoded (strings as ``str``), scales' own left out."""
     return {k: _decode_attr(obj.attrs[k]) for k in obj.attrs if k not in _SCALE_ATTRS}
 
 
@@ -414,12 +415,12 @@ def read_group(path_or_group: str | os.PathLike | h5py.Group, name: str = "/") -
 
 
 def _read(group: h5py.Group) -> dict:
-    out: dict[str, Any] = {"attrs": _read_attrs(group), "arrays": {}, "array_attrs": {},
+    out: dict[str, Any] = {"attrs": read_attrs(group), "arrays": {}, "array_attrs": {},
                            "groups": {}}
     for key, obj in group.items():
         if isinstance(obj, h5py.Group):
             out["groups"][key] = _read(obj)
         else:
             out["arrays"][key] = _read_dataset(obj)
-            out["array_attrs"][key] = {**_read_attrs(obj), "dims": _dim_names(obj)}
+            out["array_attrs"][key] = {**read_attrs(obj), "dims": _dim_names(obj)}
     return out

@@ -22,7 +22,7 @@ import numpy as np
 from matplotlib.lines import Line2D
 
 from eqscan.continuation.equilibrium import flight_path_rad
-from eqscan.io.branches import read_branches
+from eqscan.io.branches import read_branch_attrs, read_branches
 from eqscan.plot.figure import new_figure, save_png
 
 SPECIAL_STYLE = {"fold": dict(marker="s", color="tab:red"),
@@ -135,6 +135,10 @@ _FIG2_PANELS = (("V_e_mps", "T_kN"), ("V_e_mps", "alpha_deg"), ("V_e_mps", "beta
                 ("V_e_mps", "omega_radps"), ("V_e_mps", "gamma_deg"), ("C_W", "T_kN"))
 
 
+# fixed margins (constrained layout measured every text first: ≈ 0.4 s of the figure's 1.2)
+_FIG2_MARGINS = dict(left=0.075, right=0.985, bottom=0.05, top=0.955, wspace=0.2, hspace=0.2)
+
+
 def plot_fig2(h5_path, out_png, V_max_mps: float = 250.0,
               T_range_frac: tuple[float, float] = (-0.25, 3.0)) -> Path:
     """Fig. 2 from the C_W branches: T, α, β, |ω|, γ against V_e and T against C_W.
@@ -146,7 +150,7 @@ def plot_fig2(h5_path, out_png, V_max_mps: float = 250.0,
     if not branches:
         raise ValueError(f"{h5_path}: /continuation/branches holds no C_W branch")
     T_max = float(next(iter(branches.values()))["attrs"].get("T_max_N", np.nan))
-    fig, axes = new_figure(3, 2, figsize=(10, 10.5))
+    fig, axes = new_figure(3, 2, figsize=(10, 10.5), margins=_FIG2_MARGINS)
     seeds = sorted({int(b["attrs"]["seed_index"]) for b in branches.values()})
     seen: set[str] = set()
     for n, (label, br) in enumerate(branches.items()):
@@ -212,5 +216,5 @@ def plot_one_parameter(h5_path, out_png, parameter: str,
 
 def branch_parameters(h5_path) -> list[str]:
     """The parameters of the file's branches, C_W first."""
-    names = {b["attrs"].get("parameter", "C_W") for b in read_branches(h5_path).values()}
+    names = {a.get("parameter", "C_W") for a in read_branch_attrs(h5_path).values()}
     return sorted(names, key=lambda p: (p != "C_W", p))

@@ -16,6 +16,7 @@ from pathlib import Path
 import h5py
 import matplotlib
 import numpy as np
+from matplotlib.collections import PolyCollection
 from matplotlib.lines import Line2D
 
 from eqscan.io.multistart_file import read_multistart
@@ -23,6 +24,9 @@ from eqscan.plot.figure import blank_figure, save_png
 from eqscan.plot.scan import stability_colour
 
 _MAX_LEGEND = 20
+# fixed margins (constrained layout measured every text first: ≈ 0.65 s of the figure's 1.6)
+_LEFT = dict(left=0.045, right=0.445, bottom=0.085, top=0.895)
+_RIGHT = dict(left=0.49, right=0.99, bottom=0.085, top=0.87, wspace=0.06, hspace=0.3)
 
 
 def _colours(k: int) -> np.ndarray:
@@ -73,16 +77,30 @@ def _draw_basin_panels(axes, m: dict, colours: np.ndarray) -> None:
         centres, frac = basin_fractions(ps["starts"][:, j], ps["cluster"], k_all)
         x, label = _coordinate_axis(names[j], units[j], centres)
         width = 0.8 * (np.min(np.diff(x)) if x.size > 1 else 1.0)
-        bottom = np.zeros(x.size)
-        for k in range(k_all + 1):
-            ax.bar(x, frac[:, k], width, bottom=bottom, color=all_colours[k], lw=0)
-            bottom += frac[:, k]
+        ax.add_collection(_stacked_bars(x, frac, width, all_colours))
+        ax.autoscale_view()
         ax.set_xlabel(label, fontsize=8)
         ax.set_ylim(0, 1)
         ax.tick_params(labelsize=7)
     for ax in np.ravel(axes)[len(names):]:
         ax.set_visible(False)
     np.ravel(axes)[0].set_ylabel("fraction of starts", fontsize=8)
+
+
+def _stacked_bars(x: np.ndarray, frac: np.ndarray, width: float,
+                  colours: np.ndarray) -> PolyCollection:
+    """The stacked bars of ``frac`` (G, K) at ``x`` (G,), column k in ``colours[k]``, as one
+    collection of G·K rectangles (one ``bar`` call per column cost ≈ 1 ms a rectangle)."""
+    top = np.cumsum(frac, axis=1)
+    bottom = top - frac
+    left, right = (x - width / 2)[:, None], (x + width / 2)[:, None]
+    left, right = np.broadcast_to(left, top.shape), np.broadcast_to(right, top.shape)
+    verts = np.stack([np.stack([left, bottom], -1), np.stack([right, bottom], -1),
+                      np.stack([right, top], -1), np.stack([left, top], -1)], axis=2)
+    keep = (frac > 0).ravel()
+    faces = np.broadcast_to(colours[None, :, :], top.shape + (colours.shape[1],))
+    return PolyCollection(verts.reshape(-1, 4, 2)[keep], facecolors=faces.reshape(-1, 4)[keep],
+                          linewidths=0)
 
 
 def _labels(m: dict, k_all: int) -> list[str]:
@@ -99,14 +117,13 @@ def plot_multistart(h5_path, out_png, *, parent: str = "/") -> Path:
     conv = ps["cluster"] >= 0
     lab, k_all = ps["cluster"][conv], len(cl["count"])
     colours, names = _colours(k_all), _labels(m, k_all)
-    fig = blank_figure(figsize=(16, 6.8))
-    left, right = fig.subfigures(1, 2, width_ratios=(1.0, 1.15))
-    ax = left.subplots()
+    fig = blank_figure(figsize=(16, 6.8), margins={})
+    ax = fig.add_gridspec(1, 1, **_LEFT).subplots()
     x = ps["x"][conv]
     ax.scatter(np.rad2deg(x[:, 2]), np.rad2deg(x[:, 1]), s=60, c=colours[lab], lw=0, alpha=0.5)
-    _draw_basin_panels(right.subplots(2, 3, sharey=True), m, colours)
-    right.suptitle("basin fractions per start coordinate (same colours; grey: not converged)",
-                   fontsize=10)
+    _draw_basin_panels(fig.add_gridspec(2, 3, **_RIGHT).subplots(sharey=True), m, colours)
+    fig.text((_RIGHT["left"] + _RIGHT["right"]) / 2, 0.905, "basin fractions per start "
+             "coordinate (same colours; grey: not converged)", fontsize=10, ha="center")
     handles = []
     for k in range(k_all):
         a_k, b_k = np.rad2deg(cl["alpha_rad"][k]), np.rad2deg(cl["beta_rad"][k])

@@ -5,8 +5,8 @@ branch's eigenvalues, the scan, the branches, the multistart): ``eqscan run`` sp
 long drawing them as the scan, continuation and refinement together. Each figure is
 drawn from the file alone, so they are independent jobs. The workers are forked from a
 ``forkserver`` started by :func:`start_workers` (``eqscan run`` calls it before the
-stages, so the server imports matplotlib, eqscan.plot and the console script's module
-while the stages compute);
+stages, so the server imports matplotlib, eqscan.plot and the console script's module,
+and draws one throw-away figure (:mod:`eqscan.plot._preload`), while the stages compute);
 the server is a fresh single-threaded interpreter, never a fork of the JAX process (a
 fork of a multithreaded process may deadlock). With one CPU, or ``workers <= 1``, the
 jobs run in this process, and so they do, with a warning, when a worker cannot start or
@@ -15,11 +15,13 @@ dies (the pool is then broken; it never waits for a replacement).
 
 from __future__ import annotations
 
+import importlib
 import logging
 import multiprocessing
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -27,7 +29,7 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-_PRELOAD = ["eqscan.plot.all"]
+_PRELOAD = ["eqscan.plot._preload"]
 
 
 def default_workers() -> int:
@@ -47,7 +49,7 @@ def _main_entry_module() -> list[str]:
     Each worker runs the parent's main module again (multiprocessing's spawn preparation;
     CPython 3.11's forkserver drops a "__main__" preload: it asks for the key "main_path",
     which the preparation data calls "init_main_from_path"). For the console script that
-    is ``from eqscan.cli import main``, which imported JAX and every stage in each worker:
+    is ``from eqscan.cli import entry``, which imported JAX and every stage in each worker:
     0.5-0.7 s of CPU before its first figure. Imported once by the server, it is a lookup
     (the first figure starts 25 ms after the pool, was 0.5-0.6 s; measured)."""
     script = sys.modules.get("__main__")
@@ -56,8 +58,11 @@ def _main_entry_module() -> list[str]:
         return [] if spec.name == "__main__" or spec.name.endswith(".__main__") else [spec.name]
     if not getattr(script, "__file__", None):
         return []                       # an interactive session: nothing is re-run
-    module = getattr(getattr(script, "main", None), "__module__", None)
-    return [module] if isinstance(module, str) and module not in ("__main__", "") else []
+    for name in ("main", "entry"):      # what a console script imports (eqscan's: entry)
+        module = getattr(getattr(script, name, None), "__module__", None)
+        if isinstance(module, str) and module not in ("__main__", ""):
+            return [module]
+    return []
 
 
 def _context(early: bool = False):
@@ -73,11 +78,15 @@ def _context(early: bool = False):
 def start_workers() -> None:
     """Start the forkserver now (it imports :data:`_PRELOAD` and the module of
     :func:`_main_entry_module` in the background), so that
-    the pool of :func:`run_jobs` later starts without importing anything."""
+    the pool of :func:`run_jobs` later starts without importing anything; and import the
+    figure modules into this process in a thread (matplotlib: ≈ 0.4 s that listing the jobs
+    would otherwise wait for after the stages)."""
     if default_workers() > 1:
         from multiprocessing import forkserver
         _context(early=True)
         forkserver.ensure_running()
+        threading.Thread(target=importlib.import_module, args=("eqscan.plot.all",),
+                         name="eqscan-import-figures", daemon=True).start()
 
 
 def _ignore_sigint() -> None:
