@@ -506,5 +506,18 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(s, handler)
 
 
+def entry() -> None:
+    """The ``eqscan`` console script: :func:`main`, then out of the process without tearing
+    the interpreter down. Destroying XLA's runtime and the loaded kernels took 0.5-0.6 s
+    after a study (measured), for nothing: when ``main`` returns every result is written and
+    closed, the figure workers have stopped and the log is closed; stdout and stderr are
+    flushed here."""
+    import os
+    rc = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
+
+
 if __name__ == "__main__":
     sys.exit(main())

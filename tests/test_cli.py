@@ -171,3 +171,21 @@ def test_multistart_command_cross_checks_a_branch_file(tmp_path, capsys):
     assert (tmp_path / "figs" / "fig3_multistart.png").is_file()
     assert cli.main(["info", str(out)]) == 0
     assert "## multistart" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, code, min_out", [(["config", "schema", "--markdown"], 0, 1000),
+                                                 (["run", "/no/such/study.toml"], 2, 0)])
+def test_the_console_script_leaves_with_mains_code_and_all_its_output(argv, code, min_out,
+                                                                      capsys):
+    """``entry`` (the console script) ends the process with os._exit: main's exit code,
+    and stdout and stderr flushed first (the same text as main in this process)."""
+    import subprocess
+    import sys
+    assert cli.main(argv) == code
+    expected = capsys.readouterr()
+    run = subprocess.run([sys.executable, "-c", "import sys; from eqscan.cli import entry; "
+                          f"sys.argv = ['eqscan', *{argv!r}]; entry()"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == code and len(expected.out) >= min_out
+    assert run.stdout == expected.out
+    assert run.stderr.splitlines()[-1:] == expected.err.splitlines()[-1:]
