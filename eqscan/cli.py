@@ -459,9 +459,10 @@ def build_parser() -> argparse.ArgumentParser:
 def enable_compilation_cache() -> None:
     """Persist XLA compilations across runs (a second run skips most of the ~40 s of
     compiling): ``$EQSCAN_JAX_CACHE`` (empty or "off" disables), else ~/.cache/eqscan/jax.
-    Compilations shorter than ``$EQSCAN_JAX_CACHE_MIN_COMPILE_S`` (default 1 s) are not
-    stored (the tests set 0: their many small kernels are compiled again by every
-    subprocess otherwise)."""
+    Compilations shorter than ``$EQSCAN_JAX_CACHE_MIN_COMPILE_S`` (default 0: every one)
+    are not stored. JAX's own default, 1 s, left the scan's, the fits' and the small eager
+    kernels to be compiled again by every run: a warm paper study took 18.5-19.4 s with
+    it against 17.6-18.1 s (three alternating pairs; the cache grows from 4.7 to 5.1 MB)."""
     import os
 
     import jax
@@ -469,7 +470,7 @@ def enable_compilation_cache() -> None:
     if path and path.lower() != "off":
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs",
-                          float(os.environ.get("EQSCAN_JAX_CACHE_MIN_COMPILE_S", "1.0")))
+                          float(os.environ.get("EQSCAN_JAX_CACHE_MIN_COMPILE_S", "0")))
 
 
 # OSError last: any file-system failure not met by a check (it names the file), never a
