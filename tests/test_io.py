@@ -339,3 +339,35 @@ def test_run_chunks_reports_progress_excluding_resumed(tmp_path):
     seen = []
     run_chunks("scan", 4, _compute, store, True, lambda d, n: seen.append((d, n)))
     assert seen == [(4, 4)]
+
+
+@pytest.mark.parametrize("dtype", ["<f8", ">f8", "<i4", "<u2"])
+def test_chunks_deflated_in_threads_are_the_dataset_hdf5_would_write(tmp_path, dtype,
+                                                                    monkeypatch):
+    """Above PARALLEL_DEFLATE_BYTES a gzip array's chunks are shuffled and deflated in
+    threads and stored directly: the same chunks and filters as HDF5's own pipeline, the
+    same values read back by HDF5 (h5py) and by xarray, edge chunks included."""
+    from eqscan.io import hdf5
+    rng = np.random.default_rng(7)
+    data = np.abs(np.round(rng.normal(size=(2, 3, 301, 157)) * 1000)).astype(dtype)  # edges
+    assert data.nbytes < hdf5.PARALLEL_DEFLATE_BYTES
+    path = tmp_path / "deflate.h5"
+    threaded, deflate = [], hdf5._create_deflated
+    monkeypatch.setattr(hdf5, "_create_deflated", lambda *a: threaded.append(a[1]) or deflate(*a))
+    with h5py.File(path, "w") as f:
+        for name, threshold in (("threads", 1), ("hdf5", 1 << 40)):
+            monkeypatch.setattr(hdf5, "PARALLEL_DEFLATE_BYTES", threshold)
+            hdf5.write_array(f, name, data, units="1", long_name=name, compression="gzip")
+    assert threaded == ["threads"]
+    with h5py.File(path, "r") as f:
+        a, b = f["threads"], f["hdf5"]
+        assert (a.chunks, a.compression, a.compression_opts, a.shuffle, a.dtype) == \
+            (b.chunks, "gzip", 1, True, b.dtype) and a.dtype == np.dtype(dtype)
+        assert data.shape[2] % a.chunks[2] or data.shape[3] % a.chunks[3]
+        np.testing.assert_array_equal(a[()], data)
+        np.testing.assert_array_equal(b[()], data)
+        size_a, size_b = a.id.get_storage_size(), b.id.get_storage_size()
+        assert size_b < 0.9 * data.nbytes and abs(size_a - size_b) <= 0.02 * size_b
+    xr = pytest.importorskip("xarray")
+    with xr.open_dataset(path, engine="h5netcdf", phony_dims="sort") as ds:
+        np.testing.assert_array_equal(ds["threads"].values, data)
