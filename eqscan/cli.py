@@ -508,11 +508,14 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    """The ``eqscan`` console script: :func:`main`, then out of the process without tearing
-    the interpreter down. Destroying XLA's runtime and the loaded kernels took 0.5-0.6 s
-    after a study (measured), for nothing: when ``main`` returns every result is written and
-    closed, the figure workers have stopped and the log is closed; stdout and stderr are
-    flushed here."""
+    """The ``eqscan`` console script and ``python -m eqscan.cli``: :func:`main`, then out of
+    the process without tearing the interpreter down. Destroying XLA's runtime and the
+    loaded kernels took 0.5-0.6 s after a study (measured), for nothing: when ``main``
+    returns every result is written and closed, the figure workers have stopped and the log
+    is closed; stdout and stderr are flushed here. And a run stopped by SIGTERM or Ctrl-C
+    may leave a daemon thread inside XLA (a kernel compiled ahead for the refinement):
+    finalising the interpreter then unwinds that thread through C++ and aborts the process
+    (seen once in CI: "FATAL: exception not rethrown", exit -6 instead of 143)."""
     import os
     rc = main()
     sys.stdout.flush()
@@ -521,4 +524,4 @@ def entry() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
