@@ -51,6 +51,16 @@ class ExecutionSettings:
                               f"whole number >= 1")
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask; ``os.cpu_count()`` where the
+    platform has none), at least 1."""
+    import os
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:                       # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def local_devices(devices: int | str = "auto") -> list:
     """The devices of ``ExecutionSettings.devices``: all of ``jax.devices()`` for "auto",
     else the first N (:class:`ConfigError` if fewer exist)."""

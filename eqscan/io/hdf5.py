@@ -25,6 +25,8 @@ from typing import Any
 import h5py
 import numpy as np
 
+from eqscan._devices import usable_cpus
+
 #: CF conventions the files follow, and the version of eqscan's own layout (``/scan``,
 #: ``/continuation``, ``/multistart``): the major number changes when a reader of the
 #: previous layout would misread a file. Both are root attributes of every result file.
@@ -261,17 +263,10 @@ def _create_deflated(group: h5py.Group, name: str, data: np.ndarray) -> h5py.Dat
         shuffled = block.reshape(-1).view(np.uint8).reshape(-1, data.dtype.itemsize).T
         return zlib.compress(np.ascontiguousarray(shuffled).tobytes(), 1)
 
-    with ThreadPoolExecutor(_deflate_threads()) as pool:
+    with ThreadPoolExecutor(min(4, usable_cpus())) as pool:
         for offset, payload in zip(offsets, pool.map(deflated, offsets)):
             ds.id.write_direct_chunk(offset, payload)
     return ds
-
-
-def _deflate_threads() -> int:
-    try:
-        return max(1, min(4, len(os.sched_getaffinity(0))))
-    except AttributeError:                       # not Linux
-        return max(1, min(4, os.cpu_count() or 1))
 
 
 def write_array(group: h5py.Group, name: str, data: Any, *, units: str, long_name: str,

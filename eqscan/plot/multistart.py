@@ -93,8 +93,8 @@ def _stacked_bars(x: np.ndarray, frac: np.ndarray, width: float,
     collection of G·K rectangles (one ``bar`` call per column cost ≈ 1 ms a rectangle)."""
     top = np.cumsum(frac, axis=1)
     bottom = top - frac
-    left, right = (x - width / 2)[:, None], (x + width / 2)[:, None]
-    left, right = np.broadcast_to(left, top.shape), np.broadcast_to(right, top.shape)
+    left = np.broadcast_to((x - width / 2)[:, None], top.shape)
+    right = np.broadcast_to((x + width / 2)[:, None], top.shape)
     verts = np.stack([np.stack([left, bottom], -1), np.stack([right, bottom], -1),
                       np.stack([right, top], -1), np.stack([left, top], -1)], axis=2)
     keep = (frac > 0).ravel()

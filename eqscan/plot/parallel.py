@@ -27,6 +27,8 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
+from eqscan._devices import usable_cpus
+
 log = logging.getLogger(__name__)
 
 _PRELOAD = ["eqscan.plot._preload"]
@@ -34,11 +36,7 @@ _PRELOAD = ["eqscan.plot._preload"]
 
 def default_workers() -> int:
     """Workers for the figures: the CPUs this process may use, at most 4."""
-    try:
-        n = len(os.sched_getaffinity(0))
-    except AttributeError:                       # not Linux
-        n = os.cpu_count() or 1
-    return max(1, min(4, n))
+    return min(4, usable_cpus())
 
 
 def _main_entry_module() -> list[str]:

@@ -51,6 +51,7 @@ import numpy as np
 from jax import lax
 
 from eqscan._compile import jit
+from eqscan._devices import usable_cpus
 from eqscan._settings import ConfigError, check_settings, setting
 from eqscan._traced import persistent_jit, qualified_name
 from eqscan.solve.newton import (armijo_accepts, backtrack, check_square, cho_solve_small,
@@ -455,7 +456,7 @@ def host_threads(settings: BatchSettings) -> int:
         return settings.threads
     if jax.default_backend() != "cpu":
         return 1
-    return env_threads() or max(1, min(len(os.sched_getaffinity(0)), _MAX_THREADS))
+    return env_threads() or min(usable_cpus(), _MAX_THREADS)
 
 
 def thread_shares(x0, settings: BatchSettings) -> list[tuple[int, int]]:
