@@ -200,9 +200,32 @@ def prepare(fn: Callable, *args) -> None:
 
 
 def _digest(name: str, key: tuple, in_tree, leaves) -> str:
-    parts = (name, repr(key), str(in_tree), repr(_signature(leaves)), source_hash(),
-             jax.__version__, _jaxlib_version(), jax.default_backend(), bool(jax.config.jax_enable_x64))
+    return _hash(name, repr(key), str(in_tree), repr(_signature(leaves)))
+
+
+def _hash(*parts) -> str:
+    """SHA-256 of ``parts`` with what any kept trace depends on: eqscan's sources, the
+    versions of jax and jaxlib, the backend and the x64 flag."""
+    parts = (*parts, source_hash(), jax.__version__, _jaxlib_version(), jax.default_backend(),
+             bool(jax.config.jax_enable_x64))
     return hashlib.sha256(repr(parts).encode()).hexdigest()
+
+
+def kept_value(name: str, key: tuple, compute: Callable[[], object]):
+    """``compute()`` (a picklable value that costs a trace, such as a residual's output
+    shape), kept across processes beside the kept kernels under ``name`` and ``key``,
+    which must determine it as :func:`persistent_jit`'s key does (module docstring);
+    without a compilation cache directory, computed every time."""
+    directory = _directory()
+    if directory is None:
+        return compute()
+    path = directory / f"{name}-{_hash(name, repr(key))}.pkl"
+    try:
+        return pickle.loads(path.read_bytes())
+    except Exception:           # none kept, or unreadable: compute and keep
+        value = compute()
+        _store(path, pickle.dumps(value))
+        return value
 
 
 @functools.cache
@@ -220,7 +243,7 @@ def _load_or_export(jitted, directory: Path, name: str, key: tuple, in_tree, lea
         exported = jax.export.deserialize(bytearray(exported_bytes))
     except Exception:           # none stored, or unreadable (truncated, other jax): export
         exported, out_tree = _export(jitted, in_tree, leaves)
-        _store(path, exported.serialize(), out_tree)
+        _store(path, pickle.dumps((bytes(exported.serialize()), out_tree)))
     return jit(exported.call), out_tree
 
 
@@ -239,12 +262,12 @@ def _export(jitted, in_tree, leaves):
     return exported, out_tree[0]
 
 
-def _store(path: Path, exported_bytes, out_tree) -> None:
+def _store(path: Path, data: bytes) -> None:
     """Write atomically (temporary file + rename): concurrent processes never read half."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(pickle.dumps((bytes(exported_bytes), out_tree)))
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+        tmp.write_bytes(data)
         os.replace(tmp, path)
     except OSError:             # a read-only cache: the module is simply not kept
         pass

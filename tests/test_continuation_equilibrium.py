@@ -58,9 +58,9 @@ def seeds(aero, aircraft):
     y0 = np.array([[np.deg2rad(a), np.deg2rad(b), *pqr, 1.38 * a, 1.38 * a + 1.45]
                    for (a, b), pqr in zip(_AB_DEG, _PQR)])
     newton7 = make_refiner(aero, aircraft, RefineSettings())["newton7"]
-    sol = newton7(jnp.asarray(y0), jnp.zeros((4, 3)), search_box((-20.0, 90.0, -30.0, 30.0)))
-    assert np.all(np.asarray(sol.residual_norm) <= 1e-12)
-    return np.asarray(sol.x)
+    sol = newton7(y0, np.zeros((1, 3)), np.zeros(4, int), search_box((-20.0, 90.0, -30.0, 30.0)))
+    assert np.all(sol.residual_norm <= 1e-12)
+    return sol.x
 
 
 @pytest.fixture(scope="module")

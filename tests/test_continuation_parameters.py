@@ -52,8 +52,9 @@ def problem(aero, aircraft):
 def start(problem, aero, aircraft):
     """Zero-gravity seed A, continued in C_W and then in thrust to T = 0.2 T_max exactly."""
     newton7 = make_refiner(aero, aircraft, RefineSettings())["newton7"]
-    sol = newton7(jnp.asarray([_SEED_A]), jnp.zeros((1, 3)), search_box((-20., 90., -30., 30.)))
-    st, why = start_from_zero_gravity(problem, np.asarray(sol.x)[0], np.zeros(3), BASE,
+    sol = newton7(np.asarray([_SEED_A]), np.zeros((1, 3)), np.zeros(1, int),
+                  search_box((-20., 90., -30., 30.)))
+    st, why = start_from_zero_gravity(problem, sol.x[0], np.zeros(3), BASE,
                                       label="A", seed_index=0)
     assert why is None
     return st

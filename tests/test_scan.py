@@ -116,6 +116,31 @@ def test_default_equilibria_satisfy_independent_models(default_scan, aero, aircr
         assert np.max(np.abs(dX[:8])) <= 1e-10
 
 
+@pytest.mark.slow
+def test_refinement_pool_and_vmapped_newton_reach_the_same_equilibria(default_scan, aero,
+                                                                       aircraft):
+    """The refinement's 7th-order Newton (a lane pool, one trial an iteration) and the
+    vmapped line-search Newton of eqscan.solve.newton, from the default scan's equilibria
+    moved by up to 2 % of their scale, converge to the same points (1e-10), which are the
+    scan's."""
+    from eqscan.scan.refine import (Y_SCALE, RefineSettings, make_refiner, reduced7_residual,
+                                    refiner_params, search_box)
+    y_eq = default_scan.equilibria["y"]
+    rng = np.random.default_rng(7)
+    y0 = np.repeat(y_eq, 3, axis=0) * (1 + 0.02 * rng.uniform(-1, 1, (3 * len(y_eq), 7)))
+    box = search_box((-20.0, 90.0, -30.0, 30.0))
+    pool = make_refiner(aero, aircraft, RefineSettings())["newton7"](
+        y0, np.zeros((1, 3)), np.zeros(len(y0), int), box)
+    P = refiner_params(aircraft, RefineSettings())["eq"]
+    inside = lambda y: jnp.all((y[:2] >= box[:2]) & (y[:2] <= box[2:]))
+    ref = jax.jit(jax.vmap(lambda y: newton(lambda z: reduced7_residual(z, aero, P, jnp.zeros(3)),
+                                            y, tol=1e-14, max_iter=40, x_scale=Y_SCALE,
+                                            in_range=inside)))(jnp.asarray(y0))
+    assert np.all(pool.status == Status.CONVERGED) and np.all(np.asarray(ref.status) == 0)
+    np.testing.assert_allclose(pool.x / Y_SCALE, np.asarray(ref.x) / Y_SCALE, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(pool.x / Y_SCALE, np.repeat(y_eq, 3, axis=0) / Y_SCALE, atol=1e-10)
+
+
 def test_halving_the_grid_finds_the_same_equilibria(aero, aircraft):
     sets = []
     for step in (0.2, 0.1):

@@ -142,6 +142,53 @@ def test_batch_local_min_out_of_range_and_diverged():
     assert blow_up.status[0] == Status.DIVERGED
 
 
+def x0_at_least(x, lo):
+    return x[0] >= lo
+
+
+@pytest.mark.parametrize("method", ["lm", "newton"])
+def test_range_args_are_data_and_give_the_closures_bits(method):
+    """in_range(x, *range_args) with the bound as data: the same bits as the bound closed
+    over as a constant, for two bounds through one compiled pool."""
+    starts = np.array([[1.5, 0.2], [0.5, -1.0], [-1.5, 0.3], [-3.0, 0.0], [-2.05, 0.1]])
+    s = BatchSettings(method=method)
+    for lo in (-2.0, -2.2):
+        got = solve_batch(cubic_with_local_min, starts, settings=s, in_range=x0_at_least,
+                          range_args=(jnp.float64(lo),))
+        ref = solve_batch(cubic_with_local_min, starts, settings=s,
+                          in_range=lambda x, lo=lo: x[0] >= lo)
+        for name in ("x", "status", "iterations", "residual_norm"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name))
+    # with the wider bound the root x0 = -2.1038 is inside and found from the fourth start
+    assert got.status[2] == Status.CONVERGED and abs(got.x[2, 0] + 2.1038) < 1e-3
+
+
+def test_prepare_batch_compiles_ahead_so_the_solve_only_runs():
+    """prepare_batch (in another thread) compiles the pool for the arguments' shapes; the
+    later solve_batch, with another number of starts, compiles nothing and gives the bits
+    of a pool that was not prepared."""
+    from eqscan.background import Background
+    from eqscan.solve.batched import prepare_batch
+    from eqscan.timings import Timings
+
+    def shifted(x, c):
+        return jnp.stack([x[0] ** 3 - c, x[1] - x[0]])
+    starts = np.array([[1.0, 0.0], [2.0, 1.0], [0.5, 0.5]])
+    options = dict(settings=BatchSettings(method="newton", pool_size=96), case_args=(
+        np.array([2.0, 3.0]),), case=np.array([0, 1, 1]))
+    t = Timings()
+    with t.phase("ahead"):
+        Background(lambda stop: prepare_batch(shifted, starts[:1], **{
+            **options, "case": np.array([0])}), "test-prepare").result()
+    with t.phase("call"):
+        got = solve_batch(shifted, starts, **options)
+    ahead, call = t.phases
+    assert ahead.compile_s > 0 and call.compile_s == 0
+    ref = solve_batch(lambda x, c: shifted(x, c), starts, **options)     # another program
+    np.testing.assert_array_equal(got.x, ref.x)
+    np.testing.assert_allclose(got.x[:, 0], np.cbrt([2.0, 3.0, 3.0]), rtol=1e-12)
+
+
 def test_batch_stall_window_stops_slow_starts_early_and_keeps_roots():
     """A start that creeps towards the local minimum stops after one stall window (its
     |f| no longer halves) instead of waiting for the gradient test; a root is unaffected.

@@ -119,6 +119,55 @@ def test_persistent_jit_survives_a_damaged_file(tmp_path, monkeypatch):
     assert traced and float(out.y[0]) == float(jnp.sum(x))   # traced again, right answer
 
 
+def test_kept_value_is_computed_once_across_processes(tmp_path, monkeypatch):
+    """kept_value computes once per (name, key), reads the kept value later (a "new
+    process": nothing in memory), computes again for a damaged file, and without a
+    cache directory computes every time."""
+    monkeypatch.setattr(_traced, "_directory", lambda: tmp_path / "eqscan_traced")
+    calls: list = []
+    compute = lambda: calls.append(1) or {"shape": (3, 2)}
+    assert _traced.kept_value("toy_value", ("k", 1), compute) == {"shape": (3, 2)}
+    assert _traced.kept_value("toy_value", ("k", 1), compute) == {"shape": (3, 2)}
+    assert len(calls) == 1
+    _traced.kept_value("toy_value", ("k", 2), compute)                  # another key
+    assert len(calls) == 2
+    for kept in (tmp_path / "eqscan_traced").glob("toy_value-*.pkl"):
+        kept.write_bytes(kept.read_bytes()[:3])
+    assert _traced.kept_value("toy_value", ("k", 1), compute) == {"shape": (3, 2)}
+    assert len(calls) == 3
+    monkeypatch.setattr(_traced, "_directory", lambda: None)
+    _traced.kept_value("toy_value", ("k", 1), compute)
+    assert len(calls) == 4
+
+
+def test_a_module_level_residuals_shape_check_is_kept(tmp_path, monkeypatch):
+    """solve_batch's shape check of a module-level residual of eqscan is traced once
+    across processes (kept_value), and still rejects a residual of the wrong shape."""
+    from eqscan.scan.refine import in_search_box
+    from eqscan.solve import batched
+    monkeypatch.setattr(_traced, "_directory", lambda: tmp_path / "eqscan_traced")
+    real_name = batched.qualified_name
+    monkeypatch.setattr(batched, "qualified_name",      # as if _shape_probe were eqscan's
+                        lambda fn: "tests._shape_probe" if fn is _shape_probe else real_name(fn))
+    abstract = batched._abstract(((jnp.zeros(3),), ()))
+    batched._output_shape.cache_clear()
+    shape = batched._output_shape(_shape_probe, 2, *abstract)
+    assert shape == (2,) and len(list((tmp_path / "eqscan_traced").glob("output_shape-*"))) == 1
+    batched._output_shape.cache_clear()
+    assert batched._output_shape(_shape_probe, 2, *abstract) == (2,)      # read back
+    assert batched._output_shape(_shape_probe, 3, *batched._abstract(((jnp.zeros(3),), ()))) \
+        == (3,)
+    with pytest.raises(ValueError, match=r"must return shape \(3,\)"):     # kept: ()
+        batched.solve_batch(in_search_box, np.zeros((2, 3)), (jnp.zeros(4),))
+    with pytest.raises(ValueError, match=r"must return shape \(3,\)"):     # read back
+        batched.solve_batch(in_search_box, np.zeros((2, 3)), (jnp.zeros(4),))
+    batched._output_shape.cache_clear()
+
+
+def _shape_probe(x, v):
+    return x * jnp.sum(v)
+
+
 def _reference_signature(leaves) -> tuple:
     """The signature by its definition: JAX's result type of every leaf."""
     return tuple((np.shape(x), str(jnp.result_type(x)), bool(getattr(x, "weak_type", False)))

@@ -7,6 +7,11 @@
    complete model of :mod:`eqscan.model.eom` at v = 1, C_W = 0, h = 0 with C_T from
    v̇ = 0 — in y = (α, β, p̂, q̂, r̂, δ_lc, δ_l). It has no square root, so it is smooth
    across the Δ = 0 border where the two roots meet.
+   Both Newton solves run in a refilled lane pool (:func:`eqscan.solve.batched.solve_batch`,
+   method ``"newton"``: the Newton direction by LU, one trial point per iteration,
+   backtracking on |f|² after a rejected trial), so a candidate that cannot converge
+   costs its own trials only, not a whole batch's; each candidate reads its controls
+   (and σ-Newton its root) as case data, and trial points outside the box are rejected.
 3. Accepted: max residual ≤ ``verify_tol``; duplicates merged (max |Δy| ≤ ``dedupe_tol``
    in (rad, 1, deg)); each labelled with the root p₁/p₂ its p̂ is nearest to, and with its
    7×7 Jacobian eigenvalues (LEF times at the reference speed ``eig_speed_mps``).
@@ -29,7 +34,7 @@ from eqscan.model.aircraft import Aircraft
 from eqscan.model.eom import (STATE_NAMES, Controls, lef_equilibrium_deg, rhs_speed_balanced,
                               static_lef)
 from eqscan.scan.reduced import reduced_at_points, sigma
-from eqscan.solve.newton import newton
+from eqscan.solve.batched import BatchSettings, prepare_batch, solve_batch
 from eqscan.solve.status import Status
 
 Y_NAMES = STATE_NAMES[1:8]       # α, β, p̂, q̂, r̂, δ_lc, δ_l: x without v, θ, φ
@@ -40,7 +45,9 @@ class RefineSettings:
     """Newton refinement and acceptance of equilibria."""
 
     sigma_tol: float = setting(1e-13, lo=0.0, doc="Newton tolerance on max |σ|")
-    newton_max_iter: int = setting(40, lo=1, hi=1000)
+    newton_max_iter: int = setting(40, lo=1, hi=1000,
+                                   doc="trials (f and J evaluations, rejected ones count) "
+                                       "per candidate in each of the two Newton solves")
     verify_tol: float = setting(1e-10, lo=0.0, doc="max residual of the 7th-order system")
     dedupe_tol: float = setting(1e-7, lo=0.0, doc="max |Δy| for one equilibrium")
     symmetric_tol: float = setting(1e-8, lo=0.0, doc="|β|, |p̂|, |r̂| below: symmetric")
@@ -63,18 +70,78 @@ def reduced7_rhs(aero: AeroModel, P, y, u: Controls):
 
 
 def make_refiner(aero: AeroModel, aircraft: Aircraft, settings: RefineSettings):
-    """Jitted, vmapped functions (sigma_newton, newton7, start7, describe) for one aircraft.
+    """The refinement's four steps for one aircraft: ``sigma_newton(ab0, U, control,
+    root, box)`` and ``newton7(y0, U, control, box)`` (lane-pool Newton, :func:`_solve`;
+    each returns a :class:`~eqscan.solve.batched.BatchResult`), and the vmapped kernels
+    ``start7(ab, u3, root)`` and ``describe(y, u3)``. Candidate i solves with the
+    controls ``U[control[i]]``.
 
-    Cached per (table fit, aircraft, settings), so repeated scans compile once. Newton
-    iterates are kept inside the box ``box_rad`` = (α_min, β_min, α_max, β_max) passed at
+    The kernels are cached per (table fit, settings), so repeated scans compile once; the
+    pools are kept per residual (the aircraft and the controls are data). Newton's trial
+    points are kept inside the box ``box_rad`` = (α_min, β_min, α_max, β_max) passed at
     call time (the scan domain widened by 1°): outside it the tables are extrapolated and
     the trigonometry would alias far-away angles onto spurious "equilibria".
     """
     key = fit_key(aero)
-    key = None if key is None else (*key, settings)
-    fns = cached("scan.refiner", key, lambda: _build_refiner(aero, settings, key))
+    fns = cached("scan.refiner", key, lambda: _build_refiner(aero, key))
     params = refiner_params(aircraft, settings)
-    return {name: _with_params(fn, params) for name, fn in fns.items()}
+    refiner = {name: _with_params(fn, params) for name, fn in fns.items()}
+    solve = _solver_settings(settings)
+
+    def sigma_newton(ab0, U, control, root, box, prepare_only=False):
+        cases = (np.repeat(np.asarray(U, dtype=float), 2, axis=0),
+                 np.tile(np.arange(2, dtype=np.int32), np.shape(U)[0]))
+        return _solve(sigma_residual, ab0, (aero, params["P0"]), solve(settings.sigma_tol),
+                      SIGMA_SCALE, cases, 2 * np.asarray(control) + np.asarray(root), box,
+                      prepare_only)
+
+    def newton7(y0, U, control, box, prepare_only=False):
+        return _solve(reduced7_residual, y0, (aero, params["eq"]), solve(NEWTON7_TOL),
+                      Y_SCALE, (np.asarray(U, dtype=float),), control, box, prepare_only)
+
+    return {**refiner, "sigma_newton": sigma_newton, "newton7": newton7}
+
+
+SIGMA_SCALE = np.array([0.1, 0.1])                              # (α, β) rad
+Y_SCALE = np.array([0.1, 0.1, 0.01, 0.01, 0.01, 10.0, 10.0])    # y: rad, 1, deg
+NEWTON7_TOL = 1e-14      # max |f| of the 7th-order system that ends its Newton
+
+
+def _solver_settings(settings: RefineSettings):
+    """``tol -> BatchSettings`` of the refinement's Newton pools."""
+    return lambda tol: BatchSettings(method="newton", tol=tol, gtol=REFINE_GTOL,
+                                     max_iter=settings.newton_max_iter,
+                                     max_bad_trials=settings.newton_max_iter)
+
+
+REFINE_GTOL = 1e-8       # LOCAL_MIN when |J^T f|_inf <= gtol |f|^2 (scaled)
+
+
+def _solve(residual, x0, args, solve: BatchSettings, scale, case_args, case, box,
+           prepare_only: bool):
+    """Newton in a lane pool (:func:`eqscan.solve.batched.solve_batch`) from every row of
+    ``x0``, start i solving ``residual(x, *args, *case_args[case[i]]) = 0`` with its
+    trials inside ``box``; with ``prepare_only``, compile (or load) the pool and return."""
+    options = dict(settings=solve, in_range=in_search_box, range_args=(jnp.asarray(box),),
+                   x_scale=scale, case_args=case_args, case=np.asarray(case))
+    if prepare_only:
+        return prepare_batch(residual, np.asarray(x0, dtype=float), args, **options)
+    return solve_batch(residual, np.asarray(x0, dtype=float), args, **options)
+
+
+def sigma_residual(ab, aero: AeroModel, P, u3, root):
+    """(σ_q, σ_r) of root ``root`` (0: p₁, 1: p₂) at ab = (α, β) rad, Eq. (22)."""
+    return sigma(aero, P, Controls.from_vector(u3), root, ab)
+
+
+def reduced7_residual(y, aero: AeroModel, P, u3):
+    """The right-hand side of the 7th-order reduced model at y (:func:`reduced7_rhs`)."""
+    return reduced7_rhs(aero, P, y, Controls.from_vector(u3))[0]
+
+
+def in_search_box(x, box):
+    """(α, β) = x[:2] inside box = (α_min, β_min, α_max, β_max), closed."""
+    return jnp.all((x[:2] >= box[:2]) & (x[:2] <= box[2:]))
 
 
 def _with_params(fn, params):
@@ -95,24 +162,9 @@ def refiner_params(aircraft: Aircraft, settings: RefineSettings) -> dict:
     return dict(P0=P0, eq=static_lef(P0), dyn=P_dyn)
 
 
-def _build_refiner(aero: AeroModel, settings: RefineSettings, key: tuple | None = None):
-    """The four vmapped kernels, kept traced across processes under ``key`` (the fit and
-    the settings, :func:`eqscan._traced.persistent_jit`; None: plain jit)."""
-    tol, it = settings.sigma_tol, settings.newton_max_iter
-
-    def in_box(box):
-        return lambda x: jnp.all((x[:2] >= box[:2]) & (x[:2] <= box[2:]))
-
-    def sigma_newton(ab0, u3, root, box, params):
-        f = lambda ab: sigma(aero, params["P0"], Controls.from_vector(u3), root, ab)
-        return newton(f, ab0, tol=tol, max_iter=it, x_scale=jnp.array([0.1, 0.1]),
-                      in_range=in_box(box))
-
-    def newton7(y0, u3, box, params):
-        f = lambda y: reduced7_rhs(aero, params["eq"], y, Controls.from_vector(u3))[0]
-        return newton(f, y0, tol=1e-14, max_iter=it, in_range=in_box(box),
-                      x_scale=jnp.array([0.1, 0.1, 0.01, 0.01, 0.01, 10.0, 10.0]))
-
+def _build_refiner(aero: AeroModel, key: tuple | None = None):
+    """The two vmapped kernels, kept traced across processes under ``key`` (the fit,
+    :func:`eqscan._traced.persistent_jit`; None: plain jit)."""
     def start7(ab, u3, root, params):
         """7th-order start from (α, β) and the root's rates there."""
         fr = reduced_at_points(aero, params["P0"], ab[0], ab[1], Controls.from_vector(u3))
@@ -132,9 +184,7 @@ def _build_refiner(aero: AeroModel, settings: RefineSettings, key: tuple | None 
 
     vm = lambda fn, axes: persistent_jit(jax.vmap(fn, in_axes=axes), f"refine_{fn.__name__}",
                                          key)
-    return dict(sigma_newton=vm(sigma_newton, (0, 0, 0, None, None)),
-                newton7=vm(newton7, (0, 0, None, None)),
-                start7=vm(start7, (0, 0, 0, None)), describe=vm(describe, (0, 0, None)))
+    return dict(start7=vm(start7, (0, 0, 0, None)), describe=vm(describe, (0, 0, None)))
 
 
 def search_box(box_deg) -> jax.Array:
@@ -172,20 +222,21 @@ def refine_candidates(refiner, settings: RefineSettings, ab0: np.ndarray, U: np.
     n = ab0.shape[0]
     if n == 0:
         return empty_table()
-    # fixed-size chunks (the last one padded) so that every scan reuses the compiled solvers
-    pad = lambda a: np.concatenate([a, np.repeat(a[:1], -n % REFINE_CHUNK, axis=0)])
-    ab0, control_index, root_index, corner_y = map(pad, (ab0, control_index, root_index, corner_y))
-    chunk = lambda i: (ab0[i:i + REFINE_CHUNK], U[control_index[i:i + REFINE_CHUNK]],
-                       root_index[i:i + REFINE_CHUNK], corner_y[i:i + REFINE_CHUNK],
-                       search_box(box_deg))
-    ahead = _compile_ahead(refiner, *chunk(0))
-    parts = [_refine_chunk(refiner, *chunk(i), ahead)
-             for i in range(0, ab0.shape[0], REFINE_CHUNK)]
-    sigma_status, y, info = (np.concatenate([p[0] for p in parts]),
-                             np.concatenate([p[1] for p in parts]),
-                             {k: np.concatenate([p[2][k] for p in parts]) for k in parts[0][2]})
+    box = search_box(box_deg)
+    ahead = _compile_ahead(refiner, U, control_index, root_index, corner_y, box)
+    sol = refiner["sigma_newton"](ab0, U, control_index, root_index, box)
+    u_of = np.asarray(U, dtype=float)[control_index]
+    ok_sigma = sol.status == Status.CONVERGED
+    ahead["start7"].result()
+    y_sigma = _in_chunks(refiner["start7"], sol.x, u_of, root_index)
+    y0 = np.where(ok_sigma[:, None] & np.all(np.isfinite(y_sigma), 1, keepdims=True),
+                  y_sigma, corner_y)
+    ahead["newton7"].result()
+    sol7 = refiner["newton7"](y0, U, control_index, box)
+    ahead["describe"].result()
+    y, info = sol7.x, _in_chunks(refiner["describe"], sol7.x, u_of)
     good = (np.isfinite(info["residual"]) & (info["residual"] <= settings.verify_tol)
-            & inside_box(y, box_deg) & (np.arange(y.shape[0]) < n))
+            & inside_box(y, box_deg))
     idx = np.flatnonzero(good)
     scale = np.array([1, 1, 1, 1, 1, 1e-3, 1e-3])  # LEF states in deg
     keep = idx[dedupe(y[idx] * scale, control_index[idx], settings.dedupe_tol)]
@@ -201,42 +252,40 @@ def refine_candidates(refiner, settings: RefineSettings, ab0: np.ndarray, U: np.
                 y=yk, C_T=info["C_T"][keep], residual=info["residual"][keep],
                 delta=info["delta"][keep], eigenvalues=eig, n_unstable=n_unstable,
                 stable=n_unstable == 0, symmetric=symmetric,
-                range_flags=info["range_flags"][keep], sigma_status=sigma_status[keep],
+                range_flags=info["range_flags"][keep], sigma_status=sol.status[keep],
                 n_candidates=np.array(n))
 
 
-REFINE_CHUNK = 256
+REFINE_CHUNK = 256       # rows per call of the vmapped kernels (the last chunk padded)
 
 
-def _compile_ahead(refiner, ab0, u3, root_index, corner_y, box) -> dict[str, Background]:
-    """start7, newton7 and describe compiled (or loaded from the caches) for one chunk's
-    shapes, each in a thread of its own, while σ-Newton compiles and runs: XLA compiles a
-    kernel on one core. The chunk's arrays stand in for the intermediate results, which
-    have their shapes and types."""
-    u3, root, y = jnp.asarray(u3), jnp.asarray(root_index), jnp.asarray(corner_y)
-    args = {"start7": (jnp.asarray(ab0), u3, root), "newton7": (y, u3, box),
-            "describe": (y, u3)}
-    return {name: Background(lambda stop, name=name: refiner[name].prepare(*args[name]),
-                             f"eqscan-compile-{name}") for name in args}
+def _in_chunks(kernel, *rows: np.ndarray):
+    """``kernel`` over the rows of ``rows`` in chunks of :data:`REFINE_CHUNK` (the last
+    padded by repeating its first row, so that every scan reuses the compiled kernel);
+    the outputs (an array or a dict of arrays) concatenated, without the padding."""
+    n = rows[0].shape[0]
+    pad = lambda a: np.concatenate([a, np.repeat(a[:1], -n % REFINE_CHUNK, axis=0)])
+    rows = [pad(np.asarray(a)) for a in rows]
+    parts = [jax.device_get(kernel(*(jnp.asarray(a[i:i + REFINE_CHUNK]) for a in rows)))
+             for i in range(0, rows[0].shape[0], REFINE_CHUNK)]
+    return jax.tree.map(lambda *p: np.concatenate(p)[:n], *parts)
 
 
-def _refine_chunk(refiner, ab0, u3, root_index, corner_y, box, ahead=None):
-    """σ-Newton then 7th-order Newton for one chunk; returns (σ status, y, describe).
-    ``ahead``: the kernels being compiled by :func:`_compile_ahead`, each waited for
-    before its first call (so that none is compiled twice)."""
-    def kernel(name):
-        if ahead:
-            ahead[name].result()
-        return refiner[name]
-    u3 = jnp.asarray(u3)
-    sol = refiner["sigma_newton"](jnp.asarray(ab0), u3, jnp.asarray(root_index), box)
-    ok_sigma = np.asarray(sol.status) == Status.CONVERGED
-    y_sigma = np.asarray(kernel("start7")(sol.x, u3, jnp.asarray(root_index)))
-    y0 = np.where(ok_sigma[:, None] & np.all(np.isfinite(y_sigma), 1, keepdims=True),
-                  y_sigma, corner_y)
-    sol7 = kernel("newton7")(jnp.asarray(y0), u3, box)
-    info = {k: np.asarray(v) for k, v in kernel("describe")(sol7.x, u3).items()}
-    return np.asarray(sol.status), np.asarray(sol7.x), info
+def _compile_ahead(refiner, U, control_index, root_index, corner_y, box
+                   ) -> dict[str, Background]:
+    """start7, the 7th-order Newton's pool and describe compiled (or loaded from the
+    caches) for these shapes, each in a thread of its own, while σ-Newton's pool compiles
+    and runs: XLA compiles a program on one core. The candidates' arrays stand in for the
+    intermediate results, which have their shapes and types."""
+    rows = lambda a: jnp.asarray(np.repeat(np.asarray(a)[:1], REFINE_CHUNK, axis=0))
+    u3, root = rows(np.asarray(U, dtype=float)[control_index]), rows(root_index)
+    y, ab = rows(corner_y), rows(np.asarray(corner_y)[:, :2])
+    todo = {"start7": lambda: refiner["start7"].prepare(ab, u3, root),
+            "newton7": lambda: refiner["newton7"](corner_y, U, control_index, box,
+                                                  prepare_only=True),
+            "describe": lambda: refiner["describe"].prepare(y, u3)}
+    return {name: Background(lambda stop, fn=fn: fn(), f"eqscan-compile-{name}")
+            for name, fn in todo.items()}
 
 
 def empty_table() -> dict[str, np.ndarray]:

@@ -53,7 +53,7 @@ from jax import lax
 from eqscan._compile import jit
 from eqscan._devices import usable_cpus
 from eqscan._settings import ConfigError, check_settings, setting
-from eqscan._traced import persistent_jit, qualified_name
+from eqscan._traced import kept_value, persistent_jit, qualified_name
 from eqscan.solve.newton import (armijo_accepts, backtrack, check_square, cho_solve_small,
                                  lu_solve_small, normal_equations, residual_and_jacobian,
                                  row_dot, stationary)
@@ -149,11 +149,12 @@ class _Lanes(NamedTuple):
 
 
 def _empty_lanes(c: int, n: int, method: str) -> _Lanes:
-    zf = lambda *s: jnp.zeros(s)
+    """Idle lanes, as host arrays (no eager XLA operations to compile for new shapes)."""
+    zf = lambda *s: np.zeros(s)
     m = (_LM(zf(c, n, n), zf(c), zf(c), zf(c)) if method == "lm"
          else _Newton(zf(c, n), zf(c), zf(c)))
-    zi = lambda: jnp.zeros(c, jnp.int32)      # distinct buffers: the pool is donated
-    return _Lanes(zf(c, n), zf(c), zf(c), zf(c, n), zi(), zi(), jnp.full(c, IDLE, jnp.int32),
+    zi = lambda: np.zeros(c, np.int32)        # distinct buffers: the pool is donated
+    return _Lanes(zf(c, n), zf(c), zf(c), zf(c, n), zi(), zi(), np.full(c, IDLE, np.int32),
                   zf(c), zi(), m)
 
 
@@ -223,18 +224,20 @@ def _update_newton(m: _Newton, fresh, good, cost, cost_t, jac_t, f_t):
     return accept, new, alpha < _ALPHA_MIN
 
 
-def _iterate(lanes: _Lanes, scale, args, case_args, st: _Static, tl: _Tols) -> _Lanes:
+def _iterate(lanes: _Lanes, scale, args, case_args, range_args, st: _Static,
+             tl: _Tols) -> _Lanes:
     """One trial per active lane: evaluate, accept or reject, update the status.
 
     Each lane evaluates ``f(z * scale, *args, *case_args[case])``: its own row of every
-    leaf of ``case_args`` (gathered per lane, so a case is data, never a new program)."""
+    leaf of ``case_args`` (gathered per lane, so a case is data, never a new program),
+    and tests ``in_range(z * scale, *range_args)``."""
     fresh = lanes.status == FRESH
     active = fresh | (lanes.status == RUNNING)
     h, pred = _propose(lanes)
     h = jnp.where(fresh[:, None] | ~jnp.isfinite(h), 0.0, h)
     z_t = lanes.z + h
     inside_at = ((lambda z: jnp.bool_(True)) if st.in_range is None
-                 else (lambda z: jnp.asarray(st.in_range(z * scale), bool)))
+                 else (lambda z: jnp.asarray(st.in_range(z * scale, *range_args), bool)))
 
     def lane(z, case):
         mine = jax.tree.map(lambda a: a[case], case_args)
@@ -345,7 +348,7 @@ def _retire_and_refill(p: _Pool, queue_z, queue_idx, queue_case, n_queue) -> _Po
 
 
 def _advance_impl(lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n_iter, scale,
-                  args, case_args, tl: _Tols, st: _Static) -> _Pool:
+                  args, case_args, range_args, tl: _Tols, st: _Static) -> _Pool:
     """Iterate, retiring and refilling lanes after every iteration, until ``n_iter``
     iterations, no lane busy, or the queue is empty while the host holds ``more`` starts."""
     q, c = queue_idx.shape[0], owner.shape[0]
@@ -361,7 +364,7 @@ def _advance_impl(lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n
 
     def step(carry):
         k, p = carry
-        p = p._replace(lanes=_iterate(p.lanes, scale, args, case_args, st, tl))
+        p = p._replace(lanes=_iterate(p.lanes, scale, args, case_args, range_args, st, tl))
         return k + 1, _retire_and_refill(p, queue_z, queue_idx, queue_case, n_queue)
 
     return lax.while_loop(busy, step, (jnp.int32(0), p))[1]
@@ -387,7 +390,7 @@ def _pool_step(st: _Static) -> Callable:
 def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSettings(),
                 in_range: Callable | None = None, x_scale=None,
                 progress: Callable[[int, int], None] | None = None,
-                case_args: tuple = (), case=None) -> BatchResult:
+                case_args: tuple = (), case=None, range_args: tuple = ()) -> BatchResult:
     """Solve ``f(x, *args) = 0`` from every start in ``x0``; never raises for a bad start.
 
     With ``case_args`` (a tuple of PyTrees whose leaves all have a leading *case* axis of
@@ -400,8 +403,9 @@ def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
     object on each call to reuse the compiled pool (``args`` are traced, so they may change).
     ``x0`` is an (N, n) array or an iterable of (m_i, n) chunks, read lazily (an object
     with an ``n_total`` attribute, such as :class:`eqscan.multistart.starts.StartChunks`,
-    tells ``progress`` the total). ``in_range(x) -> bool`` marks the valid domain; trial
-    points outside it are rejected (see ``max_bad_trials``). ``x_scale`` (n,) makes
+    tells ``progress`` the total). ``in_range(x, *range_args) -> bool`` marks the valid
+    domain (``range_args`` traced, like ``args``); trial points outside it are rejected
+    (see ``max_bad_trials``). ``x_scale`` (n,) makes
     ``z = x / x_scale`` of order one; the tests on ``gtol`` and ``x_max`` and the damping
     act on ``z``. ``progress(done, total)`` is called from the host after each call
     (``total`` counts the starts read so far when the input does not say).
@@ -410,7 +414,7 @@ def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
     An (N, n) array is solved by ``settings.threads`` pools at once (module docstring).
     """
     options = dict(settings=settings, in_range=in_range, x_scale=x_scale,
-                   case_args=case_args)
+                   case_args=case_args, range_args=range_args)
     bounds = thread_shares(x0, settings)
     if len(bounds) <= 1:
         return _drive(pool_rounds(f, x0, args, **options, progress=progress, case=case))
@@ -427,6 +431,21 @@ def solve_batch(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
                               range(len(bounds)), *zip(*bounds)))
     return BatchResult(*(np.concatenate([getattr(r, name) for r in results])
                          for name in ("x", "status", "iterations", "residual_norm")))
+
+
+def prepare_batch(f: Callable, x0, args=(), **options) -> None:
+    """Compile (or load) the pool step that :func:`solve_batch` would run for these
+    arguments (the same keywords), without solving: e.g. in another thread, ahead of the
+    call. The step depends on the shapes, not on the number of starts."""
+    options.pop("progress", None)
+    rounds = pool_rounds(f, x0, args, **options)
+    call = next(rounds)
+    rounds.close()
+    step = _pool_step(call[-1])
+    if hasattr(step, "prepare"):
+        step.prepare(*call[:-1])
+    else:
+        _advance.lower(*call[:-1], st=call[-1]).compile()
 
 
 def share_bounds(n_starts: int, n_shares: int) -> list[tuple[int, int]]:
@@ -505,7 +524,8 @@ POOL_ARGS = 7   # the first 7 arguments of _advance_impl are one pool's; the res
 def pool_rounds(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSettings(),
                 in_range: Callable | None = None, x_scale=None,
                 progress: Callable[[int, int], None] | None = None,
-                case_args: tuple = (), case=None) -> Generator[tuple, _Pool, BatchResult]:
+                case_args: tuple = (), case=None, range_args: tuple = ()
+                ) -> Generator[tuple, _Pool, BatchResult]:
     """:func:`solve_batch`'s host loop as a generator: it yields the arguments of each call
     of the pool step :func:`_advance_impl` (the first :data:`POOL_ARGS` belong to this
     pool, the others are the same for every pool of one problem), is sent the
@@ -521,7 +541,7 @@ def pool_rounds(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
     check_square(_output_shape(f, n, *_abstract((args, row0))), n, "solve_batch")
     st, tl = _Static(f, in_range, s.method), _Tols.of(s)
     c = s.pool_size
-    lanes, owner = _empty_lanes(c, n, s.method), jnp.full(c, -1, jnp.int64)
+    lanes, owner = _empty_lanes(c, n, s.method), np.full(c, -1, np.int64)
     out, busy, done = _Results(n, feed.total), 0, 0
     while True:
         idx, starts = feed.peek(_QUEUE * c)
@@ -533,7 +553,7 @@ def pool_rounds(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
         queue_case[:idx.size] = case_of(idx)
         p = yield (lanes, owner, queue_z, queue_idx, queue_case, np.int32(idx.size),
                    np.bool_(feed.has_more(idx.size)), np.int32(s.iters_per_call), scale,
-                   args, case_args, tl, st)
+                   args, case_args, range_args, tl, st)
         lanes, owner = p.lanes, p.owner
         taken, n_out, *rec = jax.device_get((p.taken, p.n_out, p.out_idx, p.out_z,
                                              p.out_status, p.out_it, p.out_res))
@@ -556,10 +576,17 @@ def _abstract(tree) -> tuple:
 @functools.lru_cache(maxsize=64)
 def _output_shape(f: Callable, n: int, treedef, leaves: tuple) -> tuple:
     """Shape of ``f(x, *args, *row)`` for x (n,) and the abstract ``(args, row)``: traced
-    once per residual and argument structure (a trace of the F-16 model takes ~0.1 s)."""
-    args, row = jax.tree.unflatten(treedef, leaves)
-    return jax.eval_shape(lambda x, a, r: f(x, *a, *r), jax.ShapeDtypeStruct((n,), float),
-                          args, row).shape
+    once per residual and argument structure, and for a module-level residual of eqscan
+    kept across processes (:func:`eqscan._traced.kept_value`: a trace of the F-16 model
+    takes 0.3-0.6 s, in a warm run that traces nothing else)."""
+    def trace() -> tuple:
+        args, row = jax.tree.unflatten(treedef, leaves)
+        return tuple(jax.eval_shape(lambda x, a, r: f(x, *a, *r),
+                                    jax.ShapeDtypeStruct((n,), float), args, row).shape)
+    name = qualified_name(f)
+    if name is None:
+        return trace()
+    return kept_value("output_shape", (name, n, str(treedef), repr(leaves)), trace)
 
 
 def _case_table(case_args: tuple, case, total: int | None):
@@ -572,8 +599,8 @@ def _case_table(case_args: tuple, case, total: int | None):
                          f"axis, got shapes {sorted({np.shape(a) for a in leaves})}")
     m = sizes.pop() if sizes else 1
     pad = max(1 << (m - 1).bit_length(), _MIN_CASES) - m
-    padded = jax.tree.map(lambda a: jnp.concatenate([jnp.asarray(a), jnp.repeat(
-        jnp.asarray(a)[-1:], pad, axis=0)]), case_args)
+    padded = jax.tree.map(lambda a: np.concatenate([np.asarray(a), np.repeat(
+        np.asarray(a)[-1:], pad, axis=0)]), case_args)
     if case is None:
         return padded, lambda idx: np.zeros(idx.size, np.int32)
     case = np.asarray(case)

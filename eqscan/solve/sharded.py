@@ -29,13 +29,14 @@ from eqscan.solve.batched import (POOL_ARGS, BatchResult, BatchSettings, _advanc
 def solve_batch_on_devices(f: Callable, x0, args=(), *, devices: Sequence,
                            settings: BatchSettings = BatchSettings(),
                            in_range: Callable | None = None, x_scale=None,
-                           case_args=(), case=None) -> BatchResult:
+                           case_args=(), case=None, range_args=()) -> BatchResult:
     """:func:`solve_batch` of the (N, n) starts ``x0`` (per-start ``case`` indices into
     ``case_args``, when given), share j on ``devices[j]``."""
     x0 = np.asarray(x0, dtype=float)
     bounds = share_bounds(x0.shape[0], max(len(devices), 1))
     case = None if case is None else np.asarray(case)
-    options = dict(settings=settings, in_range=in_range, x_scale=x_scale, case_args=case_args)
+    options = dict(settings=settings, in_range=in_range, x_scale=x_scale, case_args=case_args,
+                   range_args=range_args)
     if len(bounds) <= 1:
         return solve_batch(f, x0, args, **options, case=case)
     rounds = [pool_rounds(f, x0[lo:hi], args, **options,
@@ -48,7 +49,7 @@ def solve_batch_on_devices(f: Callable, x0, args=(), *, devices: Sequence,
 @functools.partial(jit, static_argnames=("st", "mesh"), donate_argnums=(0, 1),
                    compiler_options=SAME_PROGRAM)
 def _advance_on(lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n_iter, scale,
-                args, case_args, tl, *, st, mesh):
+                args, case_args, range_args, tl, *, st, mesh):
     """The pool step :func:`~eqscan.solve.batched._advance_impl` on every device of
     ``mesh``: pool j's arrays are piece j of each of the first
     :data:`~eqscan.solve.batched.POOL_ARGS` arguments (``n_queue``, ``more``: one element
@@ -59,7 +60,7 @@ def _advance_on(lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n_i
         return p._replace(taken=p.taken[None], n_out=p.n_out[None])
     return on_mesh(step, mesh, range(POOL_ARGS))(
         lanes, owner, queue_z, queue_idx, queue_case, n_queue, more, n_iter, scale, args,
-        case_args, tl)
+        case_args, range_args, tl)
 
 
 def _lockstep(rounds: list, mesh) -> list[BatchResult]:
