@@ -22,6 +22,7 @@ any code outside eqscan that the function calls. Files live in
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import importlib.util
@@ -259,7 +260,26 @@ def _export(jitted, in_tree, leaves):
 
     shapes = [jax.ShapeDtypeStruct(np.shape(x), jax.numpy.result_type(x)) for x in leaves]
     exported = jax.export.export(jax.jit(flat))(*shapes)
-    return exported, out_tree[0]
+    return _without_locations(exported), out_tree[0]
+
+
+def _without_locations(exported):
+    """``exported`` with the source locations of its module removed (MLIR's
+    ``strip-debuginfo`` pass). XLA copies every operation's location into the executable
+    as its ``op_name``, 30-40 % of a kernel's serialized size here, and loading an
+    executable from the compilation cache costs 0.1-0.2 s per MB (docs/performance.md);
+    the program is the same. This uses JAX's own serialiser of a module (private), so where
+    it is missing or fails the module is kept as it is."""
+    try:
+        from jax._src.export._export import _module_to_bytecode
+        from jax._src.interpreters import mlir
+        from jax._src.lib.mlir import ir, passmanager
+        with mlir.make_ir_context():
+            module = ir.Module.parse(exported.mlir_module())
+            passmanager.PassManager.parse("builtin.module(strip-debuginfo)").run(module.operation)
+            return dataclasses.replace(exported, mlir_module_serialized=_module_to_bytecode(module))
+    except Exception:           # another jaxlib: the module with its locations
+        return exported
 
 
 def _store(path: Path, data: bytes) -> None:

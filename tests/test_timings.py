@@ -108,6 +108,20 @@ def test_prepare_compiles_ahead_so_the_call_only_runs(tmp_path, monkeypatch, kep
     np.testing.assert_array_equal(got.y, jax.jit(_kernel([]))(x, params).y)
 
 
+def test_kept_modules_carry_no_source_locations_and_compute_the_same(tmp_path, monkeypatch):
+    """The stored module has its locations stripped (no named location is left: XLA would
+    copy them into the executable as op names), and it computes jit's bits."""
+    import pickle
+    monkeypatch.setattr(_traced, "_directory", lambda: tmp_path / "eqscan_traced")
+    x, params = jnp.linspace(-1.0, 3.0, 7), {"scale": jnp.float64(1.5)}
+    got = _traced.persistent_jit(_kernel([]), "toy_strip", ())(x, params)
+    (stored,) = (tmp_path / "eqscan_traced").glob("toy_strip-*.bin")
+    text = jax.export.deserialize(bytearray(pickle.loads(stored.read_bytes())[0])).mlir_module()
+    plain = jax.export.export(jax.jit(_kernel([])))(x, params).mlir_module()
+    assert 'loc("' in plain and 'loc("' not in text and "stablehlo.add" in text
+    np.testing.assert_array_equal(got.y, jax.jit(_kernel([]))(x, params).y)
+
+
 def test_persistent_jit_survives_a_damaged_file(tmp_path, monkeypatch):
     monkeypatch.setattr(_traced, "_directory", lambda: tmp_path / "eqscan_traced")
     x, params = jnp.arange(4.0), {"scale": jnp.float64(1.0)}
