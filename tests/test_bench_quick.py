@@ -148,3 +148,20 @@ def test_lane_occupancy_follows_the_pools_refill_rule():
     long = np.full(64, b)
     long[0] = 4 * b + 3           # holds its lane for 4 (b + 1) slots
     assert lane_occupancy(long, one(1024)) == (63 * (b + 1) + 4 * (b + 1)) / (64 * 4 * (b + 1))
+
+
+@pytest.mark.slow
+def test_refine_section_compares_the_same_candidates_and_equilibria(aero, aircraft):
+    """The opt-in refinement section (quick: the paper's 0.5° candidates): the lane-pool
+    refinement and the vmapped-Newton baseline verify the same equilibria (the four of
+    the paper's case), with positive rates and the speed-up their ratio."""
+    from eqscan.bench import refine_bench
+    from eqscan.bench.__main__ import table
+    out = refine_bench.run(aero, aircraft, quick=True, repeats=1)
+    (row,) = out["cases"].values()
+    assert row["same_equilibria"] and row["n_eqscan"] == row["n_baseline"] == 4
+    assert row["max_dy"] <= 1e-9 and row["candidates"] > 100
+    for k in ("candidates_per_s", "baseline_candidates_per_s", "speedup"):
+        assert _positive(row[k]), k
+    assert math.isclose(row["speedup"], row["candidates_per_s"] / row["baseline_candidates_per_s"])
+    assert "scan refinement, paper" in table({"refine": out})

@@ -46,7 +46,9 @@ def _parser() -> argparse.ArgumentParser:
                         "and the rate at 1e5 starts), "
                         "certify (opt-in: the interval certificate of the paper's case), "
                         "atlas (opt-in: the 21 x 21 atlas of configs/atlas.toml, sampled "
-                        "against full multistarts)")
+                        "against full multistarts), "
+                        "refine (opt-in: the scan's refinement against vmapped Newton on "
+                        "the same candidates)")
     p.add_argument("--scan-chunk-rows", type=int, default=None,
                    help="most α-rows per scan block, the blocks of near-equal size (default: "
                         "the scan's, blocks of at most 2^18 points; a GPU wants ~1000 rows)")
@@ -115,6 +117,9 @@ def run(args) -> dict:
     if "atlas" in sections:
         from eqscan.bench import atlas_bench
         res["atlas"] = atlas_bench.run(quick=args.quick, log=_log)
+    if "refine" in sections:
+        from eqscan.bench import refine_bench
+        res["refine"] = refine_bench.run(aero, aircraft, quick=args.quick, log=_log)
     memory["max_rss_mb"] = machine.max_rss_mb()
     memory.update(machine.device_memory())
     res["memory"] = memory
@@ -324,6 +329,13 @@ def table(res: dict) -> str:
                      f"{r['n_points']} points | {r['min_s']:.3f} s ({_fmt(r['points_per_s'])} pts/s)"
                      f" | SciPy root {sp['s']:.3f} s ({_fmt(sp['points_per_s'])} pts/s) | "
                      f"{_fmt(r['speedup_vs_scipy'])}× |")
+    for key, r in res.get("refine", {}).get("cases", {}).items():
+        lines.append(f"| scan refinement, {key} (candidates/s, warm) | {r['candidates']:,} "
+                     f"candidates | {_fmt(r['candidates_per_s'])} ({r['eqscan']['wall_s']:.2f} s) | "
+                     f"vmapped Newton {_fmt(r['baseline_candidates_per_s'])} "
+                     f"({r['baseline_vmapped_newton']['wall_s']:.2f} s); equilibria "
+                     f"{r['n_eqscan']} / {r['n_baseline']}, same: {r['same_equilibria']} | "
+                     f"{_fmt(r['speedup'])}× |")
     if "certify" in res:
         c, r = res["certify"], res["certify"]["result"]
         lines.append(f"| interval certificate (compile {c['compile_s']:.1f} s; load "
