@@ -76,8 +76,8 @@ def make_refiner(aero: AeroModel, aircraft: Aircraft, settings: RefineSettings):
     ``start7(ab, u3, root)`` and ``describe(y, u3)``. Candidate i solves with the
     controls ``U[control[i]]``.
 
-    The kernels are cached per (table fit, settings), so repeated scans compile once; the
-    pools are kept per residual (the aircraft and the controls are data). Newton's trial
+    The kernels are cached per table fit, so repeated scans compile once; the pools are
+    kept per residual (the aircraft, the controls and the settings are data). Newton's trial
     points are kept inside the box ``box_rad`` = (α_min, β_min, α_max, β_max) passed at
     call time (the scan domain widened by 1°): outside it the tables are extrapolated and
     the trigonometry would alias far-away angles onto spurious "equilibria".
@@ -86,17 +86,18 @@ def make_refiner(aero: AeroModel, aircraft: Aircraft, settings: RefineSettings):
     fns = cached("scan.refiner", key, lambda: _build_refiner(aero, key))
     params = refiner_params(aircraft, settings)
     refiner = {name: _with_params(fn, params) for name, fn in fns.items()}
-    solve = _solver_settings(settings)
 
     def sigma_newton(ab0, U, control, root, box, prepare_only=False):
         cases = (np.repeat(np.asarray(U, dtype=float), 2, axis=0),
                  np.tile(np.arange(2, dtype=np.int32), np.shape(U)[0]))
-        return _solve(sigma_residual, ab0, (aero, params["P0"]), solve(settings.sigma_tol),
+        return _solve(sigma_residual, ab0, (aero, params["P0"]),
+                      _pool_settings(settings, settings.sigma_tol),
                       SIGMA_SCALE, cases, 2 * np.asarray(control) + np.asarray(root), box,
                       prepare_only)
 
     def newton7(y0, U, control, box, prepare_only=False):
-        return _solve(reduced7_residual, y0, (aero, params["eq"]), solve(NEWTON7_TOL),
+        return _solve(reduced7_residual, y0, (aero, params["eq"]),
+                      _pool_settings(settings, NEWTON7_TOL),
                       Y_SCALE, (np.asarray(U, dtype=float),), control, box, prepare_only)
 
     return {**refiner, "sigma_newton": sigma_newton, "newton7": newton7}
@@ -107,11 +108,12 @@ Y_SCALE = np.array([0.1, 0.1, 0.01, 0.01, 0.01, 10.0, 10.0])    # y: rad, 1, deg
 NEWTON7_TOL = 1e-14      # max |f| of the 7th-order system that ends its Newton
 
 
-def _solver_settings(settings: RefineSettings):
-    """``tol -> BatchSettings`` of the refinement's Newton pools."""
-    return lambda tol: BatchSettings(method="newton", tol=tol, gtol=REFINE_GTOL,
-                                     max_iter=settings.newton_max_iter,
-                                     max_bad_trials=settings.newton_max_iter)
+def _pool_settings(settings: RefineSettings, tol: float) -> BatchSettings:
+    """A refinement pool's Newton: CONVERGED at max |f| <= ``tol``, at most
+    ``newton_max_iter`` trials, out-of-box trials rejected within that budget."""
+    return BatchSettings(method="newton", tol=tol, gtol=REFINE_GTOL,
+                         max_iter=settings.newton_max_iter,
+                         max_bad_trials=settings.newton_max_iter)
 
 
 REFINE_GTOL = 1e-8       # LOCAL_MIN when |J^T f|_inf <= gtol |f|^2 (scaled)
