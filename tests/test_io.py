@@ -185,6 +185,24 @@ def test_read_group_roundtrips_arrays_attrs_and_config(tmp_path):
         assert read_json_attr(h5, "extra") == {"a": [1, 2]}
 
 
+def test_read_group_without_array_attrs_reads_the_same_data(tmp_path):
+    """array_attrs=False: the same arrays (bits), group attributes and subgroups, and no
+    dataset attributes or dimensions."""
+    path = tmp_path / "r.h5"
+    _write_grid(path)
+    full, lean = read_group(path), read_group(path, array_attrs=False)
+
+    def same(a, b):
+        assert a["attrs"] == b["attrs"] and a["arrays"].keys() == b["arrays"].keys()
+        for k in a["arrays"]:
+            np.testing.assert_array_equal(a["arrays"][k], b["arrays"][k])
+        assert b["array_attrs"] == {} and a["groups"].keys() == b["groups"].keys()
+        for k in a["groups"]:
+            same(a["groups"][k], b["groups"][k])
+    same(full, lean)
+    assert full["groups"]["grid"]["array_attrs"]["C_W"]["dims"] == ("alpha_deg", "beta_deg")
+
+
 def test_provenance_is_complete_and_stored_on_root(tmp_path):
     prov = provenance("abc123")
     for key in ("eqscan_version", "git_commit", "python_version", "jax_version",

@@ -161,8 +161,10 @@ def read_branches(path_or_group, labels=None) -> dict[str, dict]:
     as ``str``). Labels come sorted by name (HDF5 order); ``labels`` (default: all) reads
     only those branches.
     """
-    groups = ({label: read_group(path_or_group, f"{GROUP}/{label}") for label in labels}
-              if labels is not None else read_group(path_or_group, GROUP)["groups"])
+    groups = ({label: read_group(path_or_group, f"{GROUP}/{label}", array_attrs=False)
+               for label in labels}
+              if labels is not None else read_group(path_or_group, GROUP,
+                                                    array_attrs=False)["groups"])
     out = {}
     for label, g in groups.items():
         cols = dict(g["arrays"])

@@ -439,24 +439,28 @@ def _opened(path_or_group: str | os.PathLike | h5py.Group) -> Iterator[h5py.Grou
         yield h5
 
 
-def read_group(path_or_group: str | os.PathLike | h5py.Group, name: str = "/") -> dict:
+def read_group(path_or_group: str | os.PathLike | h5py.Group, name: str = "/", *,
+               array_attrs: bool = True) -> dict:
     """Read a group recursively into plain numpy/Python objects.
 
     Returns ``{"attrs": {...}, "arrays": {name: ndarray}, "array_attrs": {name: {...,
     "dims": (...)}}, "groups": {name: <same structure>}}``. Strings come back as ``str``;
-    masks stay uint8 (decode them with :func:`flag_meanings`).
+    masks stay uint8 (decode them with :func:`flag_meanings`). ``array_attrs=False``
+    leaves the datasets' attributes and dimensions unread (``{}``): a branch's hundreds of
+    them took a third of the time of reading it.
     """
     with _opened(path_or_group) as root:
-        return _read(root[name])
+        return _read(root[name], array_attrs)
 
 
-def _read(group: h5py.Group) -> dict:
+def _read(group: h5py.Group, array_attrs: bool) -> dict:
     out: dict[str, Any] = {"attrs": read_attrs(group), "arrays": {}, "array_attrs": {},
                            "groups": {}}
     for key, obj in group.items():
         if isinstance(obj, h5py.Group):
-            out["groups"][key] = _read(obj)
+            out["groups"][key] = _read(obj, array_attrs)
         else:
             out["arrays"][key] = _read_dataset(obj)
-            out["array_attrs"][key] = {**read_attrs(obj), "dims": _dim_names(obj)}
+            if array_attrs:
+                out["array_attrs"][key] = {**read_attrs(obj), "dims": _dim_names(obj)}
     return out
