@@ -87,6 +87,14 @@ def test_import_sets_float64_and_nothing_else():
                          check=True, cwd=ROOT, env={**__import__("os").environ,
                                                     "PYTHONPATH": str(ROOT)})
     assert out.stdout.strip() == "[]"
+    # the CLI's start does not load SciPy either (0.3-0.5 s): the clustering imports it
+    code = ("import sys, eqscan.cli, eqscan.multistart.cluster as c, numpy as np; "
+            "print('scipy' in sys.modules, end=' '); "
+            "print(c.cluster_states(np.array([[0.0], [0.05], [1.0]]), 1.0, 0.1)[2].tolist())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT, env={**__import__("os").environ,
+                                                    "PYTHONPATH": str(ROOT)})
+    assert out.stdout.split(" ", 1) == ["False", "[2, 1]\n"]
 
 
 @pytest.fixture(scope="module")

@@ -16,9 +16,6 @@ coordinates take about 3 s in 50 clusters, 6 s when all are distinct (2-core CPU
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 
 def cluster_states(x, scale, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -45,6 +42,8 @@ def cluster_states(x, scale, tol: float) -> tuple[np.ndarray, np.ndarray, np.nda
     if np.abs(q).max() >= 2.0**52:
         raise ValueError(f"cluster_states: tol = {tol!r} is too small for states of size "
                          f"{np.abs(x / scale).max():.3g} (scaled)")
+    from scipy.sparse import coo_matrix      # here, not at import: 0.3 s of every CLI start
+    from scipy.sparse.csgraph import connected_components
     cubes, cube_of = np.unique(q, axis=0, return_inverse=True)
     pairs = _touching(cubes)
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
@@ -55,6 +54,7 @@ def cluster_states(x, scale, tol: float) -> tuple[np.ndarray, np.ndarray, np.nda
 
 def _touching(cubes: np.ndarray) -> np.ndarray:
     """Index pairs (P, 2) of distinct cubes at Chebyshev distance 1."""
+    from scipy.spatial import cKDTree
     tree = cKDTree(cubes)
     # a nearest-other-cube query first: far cheaper than all pairs when few cubes touch
     dist, _ = tree.query(cubes, k=2, distance_upper_bound=1.5, p=np.inf, workers=-1)
