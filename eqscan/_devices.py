@@ -17,6 +17,7 @@ optimised HLO compared, docs/scaling.md), so the results are bitwise those of on
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable, Collection, Sequence
 from typing import Any
 
@@ -54,7 +55,6 @@ class ExecutionSettings:
 def usable_cpus() -> int:
     """The CPUs this process may run on (its affinity mask; ``os.cpu_count()`` where the
     platform has none), at least 1."""
-    import os
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:                       # not Linux

@@ -26,17 +26,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from eqscan.model.eom import Controls, lef_equilibrium_deg
 from eqscan.scan.driver import ScanJob, ScanSettings
 from eqscan.scan.grid import GridSettings
-from eqscan.scan.reduced import reduced_at_points
-from eqscan.scan.refine import (NEWTON7_TOL, SIGMA_SCALE, Y_SCALE, RefineSettings, dedupe,
-                                inside_box, make_refiner, reduced7_residual, refine_candidates,
-                                refiner_params, search_box, sigma_residual)
+from eqscan.scan.refine import (NEWTON7_TOL, SIGMA_SCALE, Y_SCALE, RefineSettings,
+                                in_chunks, in_search_box, make_refiner, reduced7_residual,
+                                refine_candidates, refiner_params, search_box, sigma_residual,
+                                start7_state, verified_unique)
 from eqscan.solve.newton import newton
 from eqscan.solve.status import Status
 
-CHUNK = 256
 SWEEP = np.array([[0.0, de, dr] for de in (-20.0, -10.0, 0.0, 10.0, 20.0)
                   for dr in (-10.0, 0.0, 10.0)])
 
@@ -56,52 +54,37 @@ def candidates(aero, aircraft, controls, step_deg: float) -> dict:
 def vmapped_refiner(aero, params, settings: RefineSettings):
     """``(ab0, u3, root, corner_y, box) -> (y (N, 7), residual (N,))``: σ-Newton, the start,
     7th-order Newton, the residual, each vmapped over a chunk (the baseline)."""
-    def in_box(box):
-        return lambda x: jnp.all((x[:2] >= box[:2]) & (x[:2] <= box[2:]))
-
     def chunk(ab0, u3, root, corner_y, box):
+        inside = lambda x: in_search_box(x, box)
+
         def one(ab, u, r, y_corner):
             s = newton(lambda z: sigma_residual(z, aero, params["P0"], u, r), ab,
                        tol=settings.sigma_tol, max_iter=settings.newton_max_iter,
-                       x_scale=SIGMA_SCALE, in_range=in_box(box))
-            fr_start = _start7(aero, params, s.x, u, r)
+                       x_scale=SIGMA_SCALE, in_range=inside)
+            fr_start = start7_state(aero, params["P0"], s.x, u, r)
             ok = (s.status == Status.CONVERGED) & jnp.all(jnp.isfinite(fr_start))
             y0 = jnp.where(ok, fr_start, y_corner)
             f7 = lambda y: reduced7_residual(y, aero, params["eq"], u)
             sol = newton(f7, y0, tol=NEWTON7_TOL, max_iter=settings.newton_max_iter,
-                         x_scale=Y_SCALE, in_range=in_box(box))
+                         x_scale=Y_SCALE, in_range=inside)
             return sol.x, jnp.max(jnp.abs(f7(sol.x)))
         return jax.vmap(one)(ab0, u3, root, corner_y)
     return jax.jit(chunk)
 
 
-def _start7(aero, params, ab, u3, root):
-    fr = reduced_at_points(aero, params["P0"], ab[0], ab[1], Controls.from_vector(u3))
-    lef_cmd, lef = lef_equilibrium_deg(params["P0"], ab[0])
-    return jnp.stack([ab[0], ab[1], fr.p[root], fr.q[root], fr.r[root], lef_cmd, lef])
-
-
 def run_baseline(fn, cand: dict, settings: RefineSettings) -> dict:
-    """The baseline over chunks (the last padded), then the verified, de-duplicated list."""
-    n = cand["ab0"].shape[0]
-    pad = lambda a: np.concatenate([a, np.repeat(a[:1], -n % CHUNK, axis=0)])
-    u3 = cand["U"][cand["control_index"]]
-    rows = [pad(np.asarray(a)) for a in (cand["ab0"], u3, cand["root_index"], cand["corner_y"])]
+    """The baseline over chunks (:func:`~eqscan.scan.refine.in_chunks`), then the verified,
+    de-duplicated list (:func:`~eqscan.scan.refine.verified_unique`)."""
     box = search_box(cand["box_deg"])
-    parts = [jax.device_get(fn(*(jnp.asarray(a[i:i + CHUNK]) for a in rows), box))
-             for i in range(0, rows[0].shape[0], CHUNK)]
-    y, res = (np.concatenate([p[k] for p in parts])[:n] for k in (0, 1))
-    good = np.flatnonzero(np.isfinite(res) & (res <= settings.verify_tol)
-                          & inside_box(y, cand["box_deg"]))
-    keep = good[dedupe(y[good] * np.array([1, 1, 1, 1, 1, 1e-3, 1e-3]),
-                       cand["control_index"][good], settings.dedupe_tol)]
-    order = np.lexsort((y[keep, 1], y[keep, 0], cand["control_index"][keep]))
-    return {"y": y[keep[order]], "control_index": cand["control_index"][keep[order]]}
+    y, res = in_chunks(lambda *rows: fn(*rows, box), cand["ab0"],
+                       cand["U"][cand["control_index"]], cand["root_index"], cand["corner_y"])
+    keep = verified_unique(y, res, cand["control_index"], settings, cand["box_deg"])
+    return {"y": y[keep], "control_index": cand["control_index"][keep]}
 
 
 def _timed(fn, repeats: int) -> tuple[dict, object]:
     """First call (compiles), then the best of ``repeats`` warm calls: wall and CPU."""
-    t, c = time.perf_counter(), time.process_time()
+    t = time.perf_counter()
     out = fn()
     first = time.perf_counter() - t
     best = None

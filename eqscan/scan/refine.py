@@ -141,6 +141,14 @@ def reduced7_residual(y, aero: AeroModel, P, u3):
     return reduced7_rhs(aero, P, y, Controls.from_vector(u3))[0]
 
 
+def start7_state(aero: AeroModel, P0, ab, u3, root):
+    """The 7th-order start y = (α, β, p̂, q̂, r̂, δ_lc, δ_l) at ab = (α, β): root ``root``'s
+    rates of the reduced model there and the LEF at its static equilibrium."""
+    fr = reduced_at_points(aero, P0, ab[0], ab[1], Controls.from_vector(u3))
+    lef_cmd, lef = lef_equilibrium_deg(P0, ab[0])
+    return jnp.stack([ab[0], ab[1], fr.p[root], fr.q[root], fr.r[root], lef_cmd, lef])
+
+
 def in_search_box(x, box):
     """(α, β) = x[:2] inside box = (α_min, β_min, α_max, β_max), closed."""
     return jnp.all((x[:2] >= box[:2]) & (x[:2] <= box[2:]))
@@ -168,10 +176,7 @@ def _build_refiner(aero: AeroModel, key: tuple | None = None):
     """The two vmapped kernels, kept traced across processes under ``key`` (the fit,
     :func:`eqscan._traced.persistent_jit`; None: plain jit)."""
     def start7(ab, u3, root, params):
-        """7th-order start from (α, β) and the root's rates there."""
-        fr = reduced_at_points(aero, params["P0"], ab[0], ab[1], Controls.from_vector(u3))
-        lef_cmd, lef = lef_equilibrium_deg(params["P0"], ab[0])
-        return jnp.stack([ab[0], ab[1], fr.p[root], fr.q[root], fr.r[root], lef_cmd, lef])
+        return start7_state(aero, params["P0"], ab, u3, root)
 
     def describe(y, u3, params):
         u = Controls.from_vector(u3)
@@ -212,6 +217,17 @@ def inside_box(y: np.ndarray, box_deg) -> np.ndarray:
             & (b >= box_deg[2] - eps) & (b <= box_deg[3] + eps))
 
 
+def verified_unique(y: np.ndarray, residual: np.ndarray, control_index: np.ndarray,
+                    settings: RefineSettings, box_deg) -> np.ndarray:
+    """Indices of the rows of ``y`` that are equilibria (finite residual ≤ ``verify_tol``,
+    (α, β) in the scan domain), one per equilibrium of each control index (:func:`dedupe`
+    within ``dedupe_tol`` in (rad, 1, deg))."""
+    idx = np.flatnonzero(np.isfinite(residual) & (residual <= settings.verify_tol)
+                         & inside_box(y, box_deg))
+    scale = np.array([1, 1, 1, 1, 1, 1e-3, 1e-3])  # LEF states in deg
+    return idx[dedupe(y[idx] * scale, control_index[idx], settings.dedupe_tol)]
+
+
 def refine_candidates(refiner, settings: RefineSettings, ab0: np.ndarray, U: np.ndarray,
                       control_index: np.ndarray, root_index: np.ndarray,
                       corner_y: np.ndarray, box_deg=(-20.0, 90.0, -30.0, 30.0)
@@ -224,24 +240,19 @@ def refine_candidates(refiner, settings: RefineSettings, ab0: np.ndarray, U: np.
     n = ab0.shape[0]
     if n == 0:
         return empty_table()
-    box = search_box(box_deg)
-    ahead = _compile_ahead(refiner, U, control_index, root_index, corner_y, box)
+    box, u_of = search_box(box_deg), np.asarray(U, dtype=float)[control_index]
+    ahead = _compile_ahead(refiner, U, u_of, control_index, root_index, corner_y, box)
     sol = refiner["sigma_newton"](ab0, U, control_index, root_index, box)
-    u_of = np.asarray(U, dtype=float)[control_index]
     ok_sigma = sol.status == Status.CONVERGED
     ahead["start7"].result()
-    y_sigma = _in_chunks(refiner["start7"], sol.x, u_of, root_index)
+    y_sigma = in_chunks(refiner["start7"], sol.x, u_of, root_index)
     y0 = np.where(ok_sigma[:, None] & np.all(np.isfinite(y_sigma), 1, keepdims=True),
                   y_sigma, corner_y)
     ahead["newton7"].result()
     sol7 = refiner["newton7"](y0, U, control_index, box)
     ahead["describe"].result()
-    y, info = sol7.x, _in_chunks(refiner["describe"], sol7.x, u_of)
-    good = (np.isfinite(info["residual"]) & (info["residual"] <= settings.verify_tol)
-            & inside_box(y, box_deg))
-    idx = np.flatnonzero(good)
-    scale = np.array([1, 1, 1, 1, 1, 1e-3, 1e-3])  # LEF states in deg
-    keep = idx[dedupe(y[idx] * scale, control_index[idx], settings.dedupe_tol)]
+    y, info = sol7.x, in_chunks(refiner["describe"], sol7.x, u_of)
+    keep = verified_unique(y, info["residual"], control_index, settings, box_deg)
     order = np.lexsort((y[keep, 1], y[keep, 0], info["root"][keep], control_index[keep]))
     keep = keep[order]
     eig = info["eig"][keep]
@@ -261,26 +272,27 @@ def refine_candidates(refiner, settings: RefineSettings, ab0: np.ndarray, U: np.
 REFINE_CHUNK = 256       # rows per call of the vmapped kernels (the last chunk padded)
 
 
-def _in_chunks(kernel, *rows: np.ndarray):
+def in_chunks(kernel, *rows: np.ndarray):
     """``kernel`` over the rows of ``rows`` in chunks of :data:`REFINE_CHUNK` (the last
     padded by repeating its first row, so that every scan reuses the compiled kernel);
-    the outputs (an array or a dict of arrays) concatenated, without the padding."""
+    the outputs (an array or a dict of arrays) concatenated, without the padding. (Host
+    rows go to the device by ``device_put``: ``jnp.asarray`` compiles a copy per shape.)"""
     n = rows[0].shape[0]
     pad = lambda a: np.concatenate([a, np.repeat(a[:1], -n % REFINE_CHUNK, axis=0)])
     rows = [pad(np.asarray(a)) for a in rows]
-    parts = [jax.device_get(kernel(*(jnp.asarray(a[i:i + REFINE_CHUNK]) for a in rows)))
+    parts = [jax.device_get(kernel(*(jax.device_put(a[i:i + REFINE_CHUNK]) for a in rows)))
              for i in range(0, rows[0].shape[0], REFINE_CHUNK)]
     return jax.tree.map(lambda *p: np.concatenate(p)[:n], *parts)
 
 
-def _compile_ahead(refiner, U, control_index, root_index, corner_y, box
+def _compile_ahead(refiner, U, u_of, control_index, root_index, corner_y, box
                    ) -> dict[str, Background]:
     """start7, the 7th-order Newton's pool and describe compiled (or loaded from the
     caches) for these shapes, each in a thread of its own, while σ-Newton's pool compiles
     and runs: XLA compiles a program on one core. The candidates' arrays stand in for the
     intermediate results, which have their shapes and types."""
-    rows = lambda a: jnp.asarray(np.repeat(np.asarray(a)[:1], REFINE_CHUNK, axis=0))
-    u3, root = rows(np.asarray(U, dtype=float)[control_index]), rows(root_index)
+    rows = lambda a: jax.device_put(np.repeat(np.asarray(a)[:1], REFINE_CHUNK, axis=0))
+    u3, root = rows(u_of), rows(root_index)
     y, ab = rows(corner_y), rows(np.asarray(corner_y)[:, :2])
     todo = {"start7": lambda: refiner["start7"].prepare(ab, u3, root),
             "newton7": lambda: refiner["newton7"](corner_y, U, control_index, box,
