@@ -338,3 +338,18 @@ def test_the_f16_lane_pool_is_kept_traced_and_gives_the_bits_of_jit(aero, aircra
     for r in runs:
         for name in ("x", "status", "iterations", "residual_norm"):
             np.testing.assert_array_equal(getattr(r, name), getattr(plain, name))
+
+
+@pytest.mark.slow          # two compilations of the F-16 pool (≈ 20 s)
+def test_the_f16_pool_gives_the_same_bits_in_blocks_of_32_and_128(aero, aircraft):
+    """The CPU's default evaluation block (128 lanes) against blocks of 32: per start the
+    same bits on the F-16 problem (each lane's arithmetic is its own, and XLA compiles it
+    alike for both widths)."""
+    system = aircraft_system(aero, aircraft, (0, 0, 0), SMALL)
+    x0 = system.to_unknowns(SMALL.starts()[:600])
+    solve = lambda block: system.solve(x0, BatchSettings(pool_size=256, eval_block=block,
+                                                         threads=1))
+    a, b = solve(32), solve(128)
+    assert np.sum(a.status == Status.CONVERGED) > 50
+    for name in ("x", "status", "iterations", "residual_norm"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))

@@ -13,7 +13,8 @@ import pytest
 from eqscan._settings import ConfigError
 from eqscan.solve import (FLAG_MEANINGS, FLAG_VALUES, STATUS_MEANINGS, BatchSettings, Status,
                           newton, solve_batch)
-from eqscan.solve.batched import THREADS_ENV, host_threads, share_bounds, thread_shares
+from eqscan.solve.batched import (THREADS_ENV, eval_block, host_threads, share_bounds,
+                                   thread_shares)
 from eqscan.solve.newton import cho_solve_small, lu_solve_small, normal_equations
 
 N_DIM = 8
@@ -90,6 +91,38 @@ def test_batch_same_results_for_any_chunking_and_pool(separable_starts, separabl
     assert same_result(one, seven) and same_result(one, again)
     full = separable_result          # the same starts inside a larger batch
     assert np.array_equal(full.x[::3], one.x) and np.array_equal(full.status[::3], one.status)
+
+
+def test_batch_same_bits_for_any_evaluation_block(separable_starts):
+    """f is evaluated in blocks of eval_block lanes; each lane's arithmetic is its own, so
+    blocks of 32, 64, 128 and the whole pool of 256 give the same bits (the CPU default is
+    128, an accelerator's the whole pool)."""
+    starts = separable_starts[1][::2]
+    args = (jnp.asarray(MIX),)
+    solve = lambda block: solve_batch(separable, starts, args, settings=BatchSettings(
+        tol=1e-12, pool_size=256, eval_block=block, threads=1))
+    ref = solve(32)
+    assert (ref.status == Status.CONVERGED).sum() > 3000
+    for block in (64, 128, 256, 0):
+        assert same_result(ref, solve(block)), block
+
+
+def test_eval_block_resolution_and_checks(monkeypatch):
+    """eval_block = 0: 128 on the CPU where the pool is a multiple of it, else 32; the
+    whole pool on an accelerator; an explicit block is kept; a block that is not a
+    multiple of 32 dividing the pool is refused, naming the key."""
+    assert eval_block(BatchSettings()) == 128
+    assert eval_block(BatchSettings(pool_size=512)) == 128
+    assert eval_block(BatchSettings(pool_size=64)) == 32
+    assert eval_block(BatchSettings(pool_size=384)) == 128
+    assert eval_block(BatchSettings(pool_size=96)) == 32
+    assert eval_block(BatchSettings(pool_size=256, eval_block=64)) == 64
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert eval_block(BatchSettings(pool_size=65536)) == 65536
+    assert eval_block(BatchSettings(pool_size=65536, eval_block=1024)) == 1024
+    for bad in (48, 96, 512):
+        with pytest.raises(ConfigError, match=f"solve.eval_block = {bad}"):
+            BatchSettings(pool_size=256, eval_block=bad)
 
 
 def test_batch_threads_give_the_same_bits_with_cases_and_progress(separable_starts):

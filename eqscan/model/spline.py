@@ -131,7 +131,8 @@ def local_weights(axis: AxisBasis, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     n = axis.size
     m = min(4, n)
     xc = jnp.clip(jnp.asarray(x, dtype=axis.knots.dtype), axis.knots[0], axis.knots[-1])
-    k = jnp.clip(jnp.searchsorted(axis.knots, xc, side="right") - 1, 0, n - 2)
+    k = jnp.clip(jnp.searchsorted(axis.knots, xc, side="right", method="compare_all") - 1,
+                 0, n - 2)      # as in weights: XLA:CPU runs the default method as a loop
     start = jnp.clip(k - 1, 0, n - m).astype(jnp.int32)
     w = weights(axis, x)
     return start, jnp.take_along_axis(w, start[..., None] + jnp.arange(m), axis=-1)

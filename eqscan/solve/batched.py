@@ -8,11 +8,13 @@ output buffer and take the next start from a device-side queue (``16 * pool_size
 starts), so lanes stay busy. The host refills the queue and collects the records between
 calls (at most ``iters_per_call`` iterations each). Each lane's arithmetic depends on its
 own start only: the solver's small linear algebra and sums are unrolled, and ``f`` is
-evaluated in blocks of 32 lanes so that XLA compiles it for the same shapes. The busy
+evaluated in blocks of ``eval_block`` lanes (:func:`eval_block`: 128 on the CPU, the
+whole pool on an accelerator) so that XLA compiles it for the same shapes. The busy
 lanes are packed into the first blocks and only those are evaluated, so the pool's tail
 (its queue empty, lanes falling idle) costs what its busy lanes need. Results are
-then bitwise the same whatever the pool size, ``iters_per_call`` or the chunking of the
-starts (tested; it rests on XLA compiling identical code for identical shapes).
+then bitwise the same whatever the pool size (for one block size), ``iters_per_call`` or
+the chunking of the starts (tested; it rests on XLA compiling identical code for
+identical shapes).
 
 On the CPU one pool keeps about one core busy (XLA:CPU runs the pool's small kernels one
 after another), so an (N, n) array of starts is cut into ``threads`` contiguous shares,
@@ -63,7 +65,8 @@ _GAIN_MIN = 1e-4        # LM: accept a step whose gain ratio exceeds this
 _LAMBDA_MIN = 1e-12     # LM: damping floor, in units of d
 _LAMBDA_MAX = 1e16      # LM: stalled beyond this damping
 _ALPHA_MIN = 1e-12      # Newton: stalled below this step fraction
-_EVAL_BLOCK = 32        # lanes per evaluation of f; pool_size is a multiple, >= 2 blocks
+_EVAL_BLOCK = 32        # lanes per evaluation of f at least; pool_size is a multiple
+_CPU_BLOCK = 128        # eval_block = 0 on the CPU, where pool_size is a multiple
 _QUEUE = 16              # starts queued on the device per call, in units of pool_size
 _MIN_CASES = 16         # case_args rows compiled at least (padded): small families share
 _MAX_THREADS = 4        # threads = 0 uses at most this many host threads
@@ -95,6 +98,13 @@ class BatchSettings:
                                   doc="decrease of max |f| required per stall_window")
     pool_size: int = setting(256, lo=2 * _EVAL_BLOCK, hi=1 << 20,
                              doc=f"lanes advanced together, a multiple of {_EVAL_BLOCK}")
+    eval_block: int = setting(0, lo=0, hi=1 << 20,
+                              doc="lanes per evaluation of f and its Jacobian, a multiple of "
+                                  f"{_EVAL_BLOCK} dividing pool_size; 0: {_CPU_BLOCK} on the "
+                                  f"CPU where pool_size is a multiple of it (else "
+                                  f"{_EVAL_BLOCK}), the whole pool on an accelerator; the "
+                                  "results are the same bits for every pool size with the "
+                                  "same block")
     iters_per_call: int = setting(64, lo=1, hi=1_000_000,
                                   doc="most iterations per jitted call (host round trip)")
     threads: int = setting(0, lo=0, hi=_THREADS_HI,
@@ -109,6 +119,10 @@ class BatchSettings:
         if self.pool_size % _EVAL_BLOCK:
             raise ConfigError(f"solve.pool_size = {self.pool_size}: expected a multiple of "
                               f"{_EVAL_BLOCK}")
+        if self.eval_block and (self.eval_block % _EVAL_BLOCK
+                                or self.pool_size % self.eval_block):
+            raise ConfigError(f"solve.eval_block = {self.eval_block}: expected 0 or a multiple "
+                              f"of {_EVAL_BLOCK} dividing solve.pool_size = {self.pool_size}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,6 +178,7 @@ class _Static(NamedTuple):
     f: Callable
     in_range: Callable | None
     method: str
+    block: int          # lanes per evaluation of f (:func:`eval_block`)
 
 
 class _Tols(NamedTuple):
@@ -244,14 +259,17 @@ def _iterate(lanes: _Lanes, scale, args, case_args, range_args, st: _Static,
         fz = lambda z: st.f(z * scale, *args, *mine)
         return (*residual_and_jacobian(fz)(z), inside_at(z))
 
-    # f in blocks of _EVAL_BLOCK lanes, looped: XLA then compiles f for the same shapes
+    # f in blocks of st.block lanes, looped: XLA then compiles f for the same shapes
     # whatever the pool size, so a matmul or a sum inside f rounds the same way. The active
     # lanes are packed to the front and only their blocks are evaluated, so a pool whose
     # queue ran dry (its tail) costs what its busy lanes need.
+    # The results go back by a gather with the inverse permutation: XLA:CPU runs a scatter
+    # (``.at[order].set``) as a loop of one row a trip, a few kernel launches each.
     order = jnp.argsort(~active, stable=True)
-    n_blocks = (jnp.sum(active) + _EVAL_BLOCK - 1) // _EVAL_BLOCK
-    packed = _in_blocks(lane, (z_t[order], lanes.case[order]), n_blocks)
-    jac_t, f_t, inside = jax.tree.map(lambda a: jnp.zeros_like(a).at[order].set(a), packed)
+    back = jnp.argsort(order)
+    n_blocks = (jnp.sum(active) + st.block - 1) // st.block
+    packed = _in_blocks(lane, (z_t[order], lanes.case[order]), n_blocks, st.block)
+    jac_t, f_t, inside = jax.tree.map(lambda a: a[back], packed)
     finite = jnp.all(jnp.isfinite(f_t), axis=1) & jnp.all(jnp.isfinite(jac_t), axis=(1, 2))
     good = inside & finite
     cost_t = 0.5 * row_dot(f_t, f_t)
@@ -295,10 +313,9 @@ def _iterate(lanes: _Lanes, scale, args, case_args, range_args, st: _Static,
     return jax.tree.map(keep, new, lanes)
 
 
-def _in_blocks(fn: Callable, xs: tuple, n_blocks) -> tuple:
-    """``vmap(fn)`` over the first ``n_blocks`` blocks of :data:`_EVAL_BLOCK` rows of
-    ``xs``, one block a loop trip (the rows after them come back as zeros, False)."""
-    b = _EVAL_BLOCK
+def _in_blocks(fn: Callable, xs: tuple, n_blocks, b: int) -> tuple:
+    """``vmap(fn)`` over the first ``n_blocks`` blocks of ``b`` rows of ``xs``, one block
+    a loop trip (the rows after them come back as zeros, False)."""
     shapes = jax.eval_shape(jax.vmap(fn), *(x[:b] for x in xs))
     # zeros_like: under shard_map the buffers then vary over the devices as the rows do
     out = jax.tree.map(lambda s: jnp.zeros_like(xs[0], s.dtype, xs[0].shape[:1] + s.shape[1:]),
@@ -383,7 +400,7 @@ def _pool_step(st: _Static) -> Callable:
     if None in names:
         return functools.partial(_advance, st=st)
     return persistent_jit(functools.partial(_advance_impl, st=st), "solve_pool",
-                          (*names, st.method))
+                          (*names, st.method, st.block))
 
 
 # --------------------------------------------------------------------------- host driver
@@ -478,6 +495,19 @@ def host_threads(settings: BatchSettings) -> int:
     return env_threads() or min(usable_cpus(), _MAX_THREADS)
 
 
+def eval_block(settings: BatchSettings) -> int:
+    """``settings.eval_block``, with 0 resolved: the whole pool on an accelerator (one
+    evaluation fills it); on the CPU :data:`_CPU_BLOCK` lanes where ``pool_size`` is a
+    multiple of it, else :data:`_EVAL_BLOCK` (a block of 128 lanes amortises XLA:CPU's
+    per-kernel launches over 4x the lanes of 32: the multistart ~10 % faster, the same
+    bits on the F-16 problem, docs/performance.md)."""
+    if settings.eval_block:
+        return settings.eval_block
+    if jax.default_backend() != "cpu":
+        return settings.pool_size
+    return _CPU_BLOCK if settings.pool_size % _CPU_BLOCK == 0 else _EVAL_BLOCK
+
+
 def thread_shares(x0, settings: BatchSettings) -> list[tuple[int, int]]:
     """The shares of an (N, n) array for :func:`host_threads` pools, each of at least two
     pools' worth of starts; one share for fewer starts or lazily read chunks."""
@@ -539,7 +569,7 @@ def pool_rounds(f: Callable, x0, args=(), *, settings: BatchSettings = BatchSett
     case_args, case_of = _case_table(case_args, case, feed.total)
     row0 = jax.tree.map(lambda a: a[0], case_args)
     check_square(_output_shape(f, n, *_abstract((args, row0))), n, "solve_batch")
-    st, tl = _Static(f, in_range, s.method), _Tols.of(s)
+    st, tl = _Static(f, in_range, s.method, eval_block(s)), _Tols.of(s)
     c = s.pool_size
     lanes, owner = _empty_lanes(c, n, s.method), np.full(c, -1, np.int64)
     out, busy, done = _Results(n, feed.total), 0, 0
