@@ -319,3 +319,24 @@ def test_a_dying_worker_falls_back_to_drawing_in_this_process():
     from eqscan.plot.parallel import run_jobs
     jobs = [(_dies_in_a_worker, (i,)) for i in range(3)]
     assert run_jobs(jobs, workers=2) == [0, 1, 2]
+
+
+def test_figures_are_written_deflated_at_level_1_with_the_same_pixels(tmp_path):
+    """save_png deflates at zlib level 1 (the IDAT stream's header says so: 78 01) and
+    decodes to the pixels of matplotlib's default (level 6, 78 9C)."""
+    import matplotlib.image as mpimg
+    from eqscan.plot.figure import PNG_COMPRESS_LEVEL, new_figure, save_png
+
+    fig, ax = new_figure(1, 1, figsize=(3, 2))
+    ax.plot(np.linspace(0, 1, 50), np.sin(np.linspace(0, 6, 50)), label="sin")
+    ax.legend()
+    fig.savefig(tmp_path / "first.png", dpi=80)   # the first save settles the layout
+    fast = save_png(fig, tmp_path / "fast.png", dpi=80)
+    fig.savefig(tmp_path / "default.png", dpi=80)
+
+    def idat_header(path):
+        data = path.read_bytes()
+        return data[data.index(b"IDAT") + 4:][:2]
+    assert PNG_COMPRESS_LEVEL == 1
+    assert idat_header(fast) == b"\x78\x01" and idat_header(tmp_path / "default.png") == b"\x78\x9c"
+    np.testing.assert_array_equal(mpimg.imread(fast), mpimg.imread(tmp_path / "default.png"))

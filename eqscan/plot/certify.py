@@ -20,6 +20,7 @@ from matplotlib.patches import Patch  # noqa: E402
 
 from eqscan.io.certify_file import read_certify  # noqa: E402
 from eqscan.io.scan_file import read_equilibria  # noqa: E402
+from eqscan.plot.figure import save_png  # noqa: E402
 
 _COLOURS = {"excluded_no_domain": "#e8e8e8", "excluded_f0": "#cfe0f3", "excluded_f1": "#f3e3cf",
             "excluded_krawczyk": "#d9d2ea", "unique": "#2ca02c", "undecided": "#d62728"}
@@ -68,8 +69,6 @@ def plot_certify(h5_path, out_png, case: int = 0) -> Path:
                  f"undecided area {area:.3g} deg²")
     fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=8)
     fig.tight_layout(rect=(0, 0.08, 1, 0.95))
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=120)
+    out_png = save_png(fig, out_png, dpi=120)
     plt.close(fig)
     return out_png

@@ -35,8 +35,15 @@ def new_figure(nrows: int, ncols: int, *, figsize, margins: dict | None = None, 
 
 
 def save_png(fig: Figure, out_png, dpi: int) -> Path:
-    """Write ``fig`` to ``out_png`` (parent directories created)."""
+    """Write ``fig`` to ``out_png`` (parent directories created), deflated at zlib level 1
+    (:data:`PNG_COMPRESS_LEVEL`)."""
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=dpi)
+    fig.savefig(out_png, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return out_png
+
+
+#: zlib level of the PNGs: Pillow's default, 6, took 0.1-0.3 s more CPU on the study's
+#: eleven figures (4.23-4.32 s against 4.01-4.13 s); level 1 writes them 13 % larger
+#: (1.24 -> 1.40 MB), the pixels the same (docs/performance.md)
+PNG_COMPRESS_LEVEL = 1
