@@ -95,9 +95,10 @@ def _signature(leaves) -> tuple:
 
 def _dtype_name(x, x64: bool) -> str:
     """``str(jax.numpy.result_type(x))``, memoised per dtype for arrays (that costs ≈ 4 µs a
-    leaf, and a kernel of the continuation is called hundreds of times with 23 leaves)."""
+    leaf, and a kernel of the continuation is called hundreds of times with 23 leaves;
+    even ``str(dtype)`` costs ≈ 5 µs: 18,000 leaves in a warm scan and continuation)."""
     if isinstance(x, jax.Array) and not x.weak_type:      # its dtype as it was made
-        return str(x.dtype)
+        return _name(x.dtype)
     dtype = getattr(x, "dtype", None)
     return str(jax.numpy.result_type(x)) if dtype is None else _canonical_name(dtype, x64)
 
@@ -105,6 +106,11 @@ def _dtype_name(x, x64: bool) -> str:
 @functools.cache
 def _canonical_name(dtype, x64: bool) -> str:      # x64: the key of the memo only
     return str(jax.numpy.result_type(dtype))
+
+
+@functools.cache
+def _name(dtype) -> str:
+    return str(dtype)
 
 
 def _committed(leaves, device) -> list:
