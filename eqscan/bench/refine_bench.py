@@ -20,12 +20,11 @@ max |Δy| in (rad, 1, deg)). ``--quick``: the paper's candidates of a 0.5° grid
 
 from __future__ import annotations
 
-import time
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from eqscan.bench.timing import first_then_repeat
 from eqscan.scan.driver import ScanJob, ScanSettings
 from eqscan.scan.grid import GridSettings
 from eqscan.scan.refine import (NEWTON7_TOL, SIGMA_SCALE, Y_SCALE, RefineSettings,
@@ -83,17 +82,13 @@ def run_baseline(fn, cand: dict, settings: RefineSettings) -> dict:
 
 
 def _timed(fn, repeats: int) -> tuple[dict, object]:
-    """First call (compiles), then the best of ``repeats`` warm calls: wall and CPU."""
-    t = time.perf_counter()
-    out = fn()
-    first = time.perf_counter() - t
-    best = None
-    for _ in range(repeats):
-        t, c = time.perf_counter(), time.process_time()
-        out = fn()
-        row = (time.perf_counter() - t, time.process_time() - c)
-        best = row if best is None or row[0] < best[0] else best
-    return {"first_call_s": first, "wall_s": best[0], "cpu_s": best[1]}, out
+    """First call (compiles), then the best of ``repeats`` warm calls
+    (:func:`~eqscan.bench.timing.first_then_repeat`): wall and CPU, and the last output."""
+    out = []
+    t = first_then_repeat(lambda: out.append(fn()), repeats)
+    best = t["times_s"].index(t["min_s"])
+    return {"first_call_s": t["first_call_s"], "wall_s": t["min_s"],
+            "cpu_s": t["cpu_times_s"][best]}, out[-1]
 
 
 def compare(mine: dict, base: dict) -> dict:

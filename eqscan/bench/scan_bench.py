@@ -230,7 +230,8 @@ def float32_vs_float64(aero, P, n_points: float, repeats: int, chunk_rows: int) 
 
 
 def _strip(t: dict) -> dict:
-    return {k: v for k, v in t.items() if k != "times_s"} | {"times_s": t["times_s"][:20]}
+    lists = ("times_s", "cpu_times_s")
+    return {k: v for k, v in t.items() if k not in lists} | {k: t[k][:20] for k in lists}
 
 
 def run(aero, tables, P, *, quick: bool, budget_s: float, log=print,

@@ -9,17 +9,20 @@ from collections.abc import Callable
 
 def repeat(fn: Callable[[], object], repeats: int, budget_s: float | None = None) -> dict:
     """Run ``fn`` up to ``repeats`` times (stopping early past ``budget_s``, at least once);
-    ``fn`` must block until its result is ready. Returns seconds: min, median, all."""
+    ``fn`` must block until its result is ready. Returns seconds: min, median, all, and the
+    process CPU time of each run."""
     times: list[float] = []
+    cpu: list[float] = []
     t_start = time.perf_counter()
     for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         if budget_s is not None and time.perf_counter() - t_start > budget_s:
             break
     return {"min_s": min(times), "median_s": statistics.median(times), "repeats": len(times),
-            "times_s": times}
+            "times_s": times, "cpu_times_s": cpu}
 
 
 def first_then_repeat(fn: Callable[[], object], repeats: int, budget_s: float | None = None) -> dict:

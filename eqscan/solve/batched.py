@@ -263,11 +263,13 @@ def _iterate(lanes: _Lanes, scale, args, case_args, range_args, st: _Static,
     # whatever the pool size, so a matmul or a sum inside f rounds the same way. The active
     # lanes are packed to the front and only their blocks are evaluated, so a pool whose
     # queue ran dry (its tail) costs what its busy lanes need.
-    # The results go back by a gather with the inverse permutation: XLA:CPU runs a scatter
-    # (``.at[order].set``) as a loop of one row a trip, a few kernel launches each.
+    # The results go back by a gather with the inverse permutation (each lane's place in
+    # the packed order, by counting): XLA:CPU runs a scatter (``.at[order].set``) as a
+    # loop of one row a trip, a few kernel launches each.
     order = jnp.argsort(~active, stable=True)
-    back = jnp.argsort(order)
-    n_blocks = (jnp.sum(active) + st.block - 1) // st.block
+    n_active = jnp.sum(active)
+    back = jnp.where(active, jnp.cumsum(active) - 1, n_active + jnp.cumsum(~active) - 1)
+    n_blocks = (n_active + st.block - 1) // st.block
     packed = _in_blocks(lane, (z_t[order], lanes.case[order]), n_blocks, st.block)
     jac_t, f_t, inside = jax.tree.map(lambda a: a[back], packed)
     finite = jnp.all(jnp.isfinite(f_t), axis=1) & jnp.all(jnp.isfinite(jac_t), axis=(1, 2))
