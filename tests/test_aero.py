@@ -1,5 +1,9 @@
 """Coefficient build-up: against an independent NumPy/SciPy transcription of the README,
-grid path = point path, range flags, autodiff = finite differences."""
+grid path = point path, range flags, autodiff = finite differences, the lookup's derivative
+rule = autodiff of the lookup."""
+
+import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -7,8 +11,10 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
 from eqscan._compile import jit
-from eqscan.model.aero import (FLAG_ALPHA, FLAG_BETA, FLAG_LEF_ALPHA, coefficients,
-                               coefficients_on_grid, range_flags)
+import pytest
+
+from eqscan.model.aero import (FLAG_ALPHA, FLAG_BETA, FLAG_LEF_ALPHA, _table_values_point,
+                               coefficients, coefficients_on_grid, range_flags)
 from eqscan.model.tables import TABLE_SPECS
 
 
@@ -101,3 +107,63 @@ def test_jacfwd_equals_jacrev_and_finite_differences(aero, rng):
         h = 1e-6
         fd = jnp.stack([(f(z + h * e) - f(z - h * e)) / (2 * h) for e in jnp.eye(6)], axis=1)
         np.testing.assert_allclose(jf, fd, rtol=1e-5, atol=1e-7)
+
+
+def _lookup_points(rng, n=200):
+    """(α, β, δe) in degrees, inside and beyond every axis (the holds), some on knots."""
+    pts = np.stack([rng.uniform(-35, 105, n), rng.uniform(-40, 40, n), rng.uniform(-32, 32, n)], 1)
+    pts[:5] = [[-20, -30, -25], [45, 0, 0], [90, 30, 25], [10, 5, 10], [50, -10, -5]]
+    return jnp.asarray(pts)
+
+
+def _stacked(lookup, model, x):
+    return jnp.stack([v for _, v in sorted(lookup(model, *x).items())])
+
+
+@functools.partial(jit, static_argnums=0)
+def _lookup_derivatives(lookup, model, pts, mix):
+    """At points (P, 3): the stacked table values, their Jacobian in (α, β, δe) and the
+    Hessian of their combination with ``mix``."""
+    f = lambda m, y: _stacked(lookup, m, y)
+    at = lambda x: (f(model, x), jax.jacfwd(lambda y: f(model, y))(x),
+                    jax.hessian(lambda y: f(model, y) @ mix)(x))
+    return jax.vmap(at)(pts)
+
+
+@jit
+def _rule_partial_derivatives(model, pts, tables_dot):
+    """The rule's Jacobian in (α, β) with δe not differentiated (a symbolic zero, as in the
+    multistart), and its derivative along ``tables_dot``, a tangent of the tables only."""
+    f = lambda m, y: _stacked(_table_values_point, m, y)
+    def at(x):
+        in_ab = jax.jacfwd(lambda ab: f(model, jnp.concatenate([ab, x[2:]])))(x[:2])
+        return in_ab, jax.jvp(lambda m: f(m, x), (model,), (tables_dot,))[1]
+    return jax.vmap(at)(pts)
+
+
+@pytest.mark.parametrize("method", ["c1", pytest.param("linear", marks=pytest.mark.slow)])
+def test_lookup_derivative_rule_equals_autodiff(aero, aero_linear, method, rng):
+    """The custom JVP of the table lookup (values and slopes from one window contraction)
+    gives the values, Jacobians and Hessians (forward over reverse) that autodiff of the
+    lookup itself gives; the same Jacobian columns with δe not differentiated, and, along a
+    tangent of the tables, the lookup of that tangent (the fit is linear in the data)."""
+    model = aero if method == "c1" else aero_linear
+    pts = _lookup_points(rng)
+    mix = jnp.asarray(rng.normal(size=_stacked(_table_values_point.fun, model, pts[0]).shape))
+    got = _lookup_derivatives(_table_values_point, model, pts, mix)
+    want = _lookup_derivatives(_table_values_point.fun, model, pts, mix)
+    tables = {k: v for k, v in vars(model).items() if k.startswith("t")
+              and isinstance(v, jax.Array)}
+    dot_tables = {k: jnp.asarray(rng.normal(size=v.shape)) for k, v in tables.items()}
+    zero = jax.tree.map(jnp.zeros_like, model)
+    in_ab, by_tables = _rule_partial_derivatives(model, pts,
+                                                 dataclasses.replace(zero, **dot_tables))
+    of_dot = _lookup_derivatives(_table_values_point.fun, dataclasses.replace(model, **dot_tables),
+                                 pts, mix)[0]
+    checks = [("value", got[0], want[0]), ("jacobian", got[1], want[1]),
+              ("hessian", got[2], want[2]), ("in α, β only", in_ab, want[1][..., :2]),
+              ("tables", by_tables, of_dot)]
+    for name, g, w in checks:
+        scale = float(jnp.max(jnp.abs(w)))
+        assert scale > 1e-3, name                # not all zero
+        np.testing.assert_allclose(g, w, rtol=0, atol=2e-14 * max(scale, 1.0), err_msg=name)

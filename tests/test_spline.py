@@ -7,7 +7,8 @@ import pytest
 from scipy.interpolate import RegularGridInterpolator
 
 from eqscan._compile import jit
-from eqscan.model.spline import AxisBasis, evaluate, smooth_clip, weights
+from eqscan.model.spline import (AxisBasis, evaluate, local_weights, local_weights_and_slopes,
+                                 smooth_clip, weights)
 from eqscan.model.tables import TABLE_SPECS
 
 
@@ -19,7 +20,7 @@ def _bases(tables, key, method):
 def test_every_table_node_is_reproduced(tables, method):
     for key, (_, axes) in TABLE_SPECS.items():
         grids = np.meshgrid(*[tables.axes[a] for a in axes], indexing="ij")
-        fit = evaluate(_bases(tables, key, method), jnp.asarray(tables.tables[key]), *grids)
+        fit = jit(evaluate)(_bases(tables, key, method), jnp.asarray(tables.tables[key]), *grids)
         np.testing.assert_allclose(fit, tables.tables[key], rtol=0, atol=1e-12, err_msg=key)
 
 
@@ -81,6 +82,35 @@ def test_hold_extrapolation_is_c1_and_bounded(tables, rng):
     far = jax.vmap(f)(jnp.array([45 + 5.0, 60.0, 90.0, 1e4]))
     np.testing.assert_allclose(far, far[0], atol=1e-12)  # held beyond one interval
     assert abs(df(45.0 + 5.0)) < 1e-12
+
+
+@jit
+def _both_weights(basis, x):
+    """Dense w and dw/dx, and the local (s, w) and (s, [w, dw/dx]) at the points x."""
+    return (weights(basis, x), jax.vmap(jax.jacfwd(lambda y: weights(basis, y)))(x),
+            local_weights(basis, x), local_weights_and_slopes(basis, x))
+
+
+@pytest.mark.parametrize("method", ["c1", "linear"])
+def test_local_weights_are_the_window_of_the_dense_weights(tables, method, rng):
+    """local_weights computes w on the window's nodes only: the dense w there (every other
+    weight and slope is exactly 0); its slopes are the dense dw/dx there (holds included)."""
+    for name in ("ALPHA1", "ALPHA2", "BETA1", "DH1", "DH2"):
+        knots = tables.axes[name]
+        basis = AxisBasis.build(knots, method)
+        span = knots[-1] - knots[0]
+        x = np.concatenate([knots, rng.uniform(knots[0] - 0.3 * span, knots[-1] + 0.3 * span,
+                                               300)])
+        dense, slope, (start, w), (_, ws) = (jax.tree.map(np.asarray, r)
+                                             for r in _both_weights(basis, x))
+        cols = start[:, None] + np.arange(w.shape[1])
+        np.testing.assert_allclose(w, np.take_along_axis(dense, cols, axis=1), rtol=0, atol=1e-15)
+        outside = np.ones_like(dense, dtype=bool)
+        np.put_along_axis(outside, cols, False, axis=1)
+        assert np.all(dense[outside] == 0.0) and np.all(slope[outside] == 0.0)
+        np.testing.assert_allclose(ws[..., 0], w, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(ws[..., 1], np.take_along_axis(slope, cols, axis=1), rtol=0,
+                                   atol=2e-15)
 
 
 def test_smooth_clip_c1_and_exact_beyond_blend():

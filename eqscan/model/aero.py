@@ -20,13 +20,16 @@ Czq(0.35 − x_cg) to Cmq and −Cy{p,r}(0.35 − x_cg)c̄/b to Cn{p,r}. Angles 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.custom_derivatives import SymbolicZero
 import numpy as np
 
-from eqscan.model.spline import AxisBasis, local_weights, smooth_clip, weights
+from eqscan.model.spline import (AxisBasis, local_weights, local_weights_and_slopes,
+                                 smooth_clip, weights)
 from eqscan.model.tables import TableSet
 
 #: Reference moment centre of the tables, fraction of c̄.
@@ -161,28 +164,86 @@ def lef_deflection_deg(aero: AeroModel, lef_cmd_deg: jax.Array) -> jax.Array:
 # --- table evaluation: scattered points ---------------------------------------------------
 
 def _window(T, starts, sizes, weights_):
-    """Σ over the local window of T (K, n_1, …) at starts with per-axis weights."""
+    """Σ over the local window of T (K, n_1, …) at starts with per-axis weights, each (m,)
+    or (m, 2) (then the sum carries a trailing (2,) per such axis, in axis order). The (m,)
+    axes are contracted first, which keeps the intermediate sums small."""
     blk = jax.lax.dynamic_slice(T, (jnp.int32(0), *starts), (T.shape[0], *sizes))
-    for w in weights_:
-        blk = jnp.tensordot(blk, w, axes=([1], [0]))
+    order = sorted(range(len(weights_)), key=lambda i: weights_[i].ndim)
+    left = list(range(len(weights_)))
+    for i in order:
+        blk = jnp.tensordot(blk, weights_[i], axes=([1 + left.index(i)], [0]))
+        left.remove(i)
     return blk
 
 
+#: The stacked table groups: (tables of the AeroModel, their names, their axes).
+_GROUPS = ((lambda m: m.t3_dh1, _G3_DH1, ("alpha1", "beta1", "dh1")),
+           (lambda m: m.t3_dh2, _G3_DH2, ("alpha1", "beta1", "dh2")),
+           (lambda m: m.t2_a1, _G2_A1, ("alpha1", "beta1")),
+           (lambda m: m.t2_a2, _G2_A2, ("alpha2", "beta1")),
+           (lambda m: m.t1_a1, _G1_A1, ("alpha1",)),
+           (lambda m: m.t1_a2, _G1_A2, ("alpha2",)),
+           (lambda m: m.t_eta[None], ("eta_el",), ("dh1",)))
+#: Which of the lookup's inputs (α, β, δe, in degrees) each axis takes.
+_AXIS_INPUT = {"alpha1": 0, "alpha2": 0, "beta1": 1, "dh1": 2, "dh2": 2}
+
+
+def _group_windows(aero: AeroModel, coords, slopes=(False, False, False)):
+    """Per group (names, axes with a slope, window sums): each table's window contracted
+    with the local weights of its axes: w (m,) of :func:`local_weights`, or [w, dw/dx]
+    (m, 2) of :func:`local_weights_and_slopes` on the axes of the inputs flagged in
+    ``slopes``; the sums are (K,) or (K, 2, …, 2), one index per axis with a slope (0: w,
+    1: dw/dx)."""
+    weights_of = lambda a, i: (local_weights_and_slopes if slopes[i] else local_weights)(
+        getattr(aero, a), coords[i])
+    lw = {a: weights_of(a, i) for a, i in _AXIS_INPUT.items()}
+    out = []
+    for table, names, axes in _GROUPS:
+        ws = [lw[a][1] for a in axes]
+        out.append((names, [a for a in axes if slopes[_AXIS_INPUT[a]]],
+                    _window(table(aero), [lw[a][0] for a in axes], [w.shape[0] for w in ws], ws)))
+    return out
+
+
+@jax.custom_jvp
 def _table_values_point(aero: AeroModel, alpha_deg, beta_deg, de_deg):
-    """Every table at one point (scalars), through the local windows of the fits."""
-    (sa1, wa1), (sa2, wa2) = local_weights(aero.alpha1, alpha_deg), local_weights(aero.alpha2, alpha_deg)
-    sb, wb = local_weights(aero.beta1, beta_deg)
-    (sd1, wd1), (sd2, wd2) = local_weights(aero.dh1, de_deg), local_weights(aero.dh2, de_deg)
-    ma1, ma2, mb, md1, md2 = (w.shape[-1] for w in (wa1, wa2, wb, wd1, wd2))
+    """Every table at one point (scalars), through the local windows of the fits.
+
+    Differentiated by :func:`_table_values_jvp`: the value and the slopes in α, β, δe of
+    every table from one contraction of its window, then combined with the tangents (2–3
+    live inputs instead of one pass per tangent; the same derivative as autodiff of this
+    function, tests/test_aero.py).
+    """
     vals = {}
-    vals.update(zip(_G3_DH1, _window(aero.t3_dh1, (sa1, sb, sd1), (ma1, mb, md1), (wa1, wb, wd1))))
-    vals.update(zip(_G3_DH2, _window(aero.t3_dh2, (sa1, sb, sd2), (ma1, mb, md2), (wa1, wb, wd2))))
-    vals.update(zip(_G2_A1, _window(aero.t2_a1, (sa1, sb), (ma1, mb), (wa1, wb))))
-    vals.update(zip(_G2_A2, _window(aero.t2_a2, (sa2, sb), (ma2, mb), (wa2, wb))))
-    vals.update(zip(_G1_A1, _window(aero.t1_a1, (sa1,), (ma1,), (wa1,))))
-    vals.update(zip(_G1_A2, _window(aero.t1_a2, (sa2,), (ma2,), (wa2,))))
-    vals["eta_el"] = _window(aero.t_eta[None], (sd1,), (md1,), (wd1,))[0]
+    for names, _, sums in _group_windows(aero, (alpha_deg, beta_deg, de_deg)):
+        vals.update(zip(names, sums))
     return vals
+
+
+def _table_values_jvp(primals, tangents):
+    """d v = Σ_i ∂v/∂x_i dx_i over the inputs x = (α, β, δe) with a tangent; ∂v/∂x_i is the
+    window sum with dw/dx in place of w on x_i's axis (index 1 there, 0 elsewhere). Tangents of
+    the tables themselves (eqscan has none) go through plain autodiff."""
+    aero, *coords = primals
+    aero_dot, *coords_dot = tangents
+    live = lambda t: not isinstance(t, SymbolicZero)
+    vals, dvals = {}, {}
+    for names, axes, sums in _group_windows(aero, coords, [live(t) for t in coords_dot]):
+        value = (slice(None),) + (0,) * len(axes)
+        partial = lambda i: sums[value[:i + 1] + (1,) + value[i + 2:]]
+        vals.update(zip(names, sums[value]))
+        dvals.update(zip(names, functools.reduce(
+            jnp.add, [partial(i) * coords_dot[_AXIS_INPUT[a]] for i, a in enumerate(axes)],
+            jnp.zeros_like(sums[value]))))
+    if any(map(live, jax.tree.leaves(aero_dot))):
+        zeros = lambda t: jnp.zeros(t.shape, t.dtype) if isinstance(t, SymbolicZero) else t
+        _, by_tables = jax.jvp(lambda m: _table_values_point.fun(m, *coords), (aero,),
+                               (jax.tree.map(zeros, aero_dot),))
+        dvals = jax.tree.map(jnp.add, dvals, by_tables)
+    return vals, dvals
+
+
+_table_values_point.defjvp(_table_values_jvp, symbolic_zeros=True)
 
 
 def _table_values_points(aero: AeroModel, alpha_deg, beta_deg, de_deg):

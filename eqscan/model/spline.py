@@ -93,20 +93,27 @@ def _hold_ramp(delta: jax.Array, width: jax.Array) -> jax.Array:
     return d - d * d / (2.0 * width)
 
 
-def weights(axis: AxisBasis, x: jax.Array) -> jax.Array:
-    """Cardinal weights w(x) with f(x) = w(x)·y for any data y on ``axis``.
-
-    x: any shape, table units. Returns x.shape + (n,).
-    """
-    knots, n = axis.knots, axis.size
-    x = jnp.asarray(x, dtype=knots.dtype)
+def _interval(axis: AxisBasis, x: jax.Array) -> jax.Array:
+    """The interval k (0 … n − 2) of x clipped to the axis."""
+    knots = axis.knots
     xc = jnp.clip(x, knots[0], knots[-1])
     # compare_all: n ≤ 20 knots, so one vectorised comparison beats a binary-search loop
-    k = jnp.clip(jnp.searchsorted(knots, xc, side="right", method="compare_all") - 1, 0, n - 2)
+    # (XLA:CPU runs the default method as a loop)
+    return jnp.clip(jnp.searchsorted(knots, xc, side="right", method="compare_all") - 1,
+                    0, axis.size - 2)
+
+
+def _cardinal(axis: AxisBasis, x: jax.Array, k: jax.Array, cols: jax.Array) -> jax.Array:
+    """The cardinal weights of x (interval k) on the nodes ``cols`` (x.shape + (c,)).
+
+    Hermite piece: w = e_k h00(t) + e_k+1 h01(t) + h h10(t) D_k + h h11(t) D_k+1 on
+    t = (x − x_k)/h, plus the holds beyond the ends ρ(x − x_end) D_end − ρ(x_0 − x) D_0.
+    """
+    knots = axis.knots
     h = knots[k + 1] - knots[k]
-    t = (xc - knots[k]) / h
-    e0 = jax.nn.one_hot(k, n, dtype=x.dtype)
-    e1 = jax.nn.one_hot(k + 1, n, dtype=x.dtype)
+    t = (jnp.clip(x, knots[0], knots[-1]) - knots[k]) / h
+    e0 = (cols == k[..., None]).astype(x.dtype)
+    e1 = (cols == k[..., None] + 1).astype(x.dtype)
     if axis.method == "linear":
         return e0 * (1 - t)[..., None] + e1 * t[..., None]
     t2, t3 = t * t, t * t * t
@@ -114,10 +121,28 @@ def weights(axis: AxisBasis, x: jax.Array) -> jax.Array:
     h10, h11 = (t3 - 2 * t2 + t) * h, (t3 - t2) * h
     D = axis.slopes
     w = (e0 * h00[..., None] + e1 * h01[..., None]
-         + h10[..., None] * D[k] + h11[..., None] * D[k + 1])
+         + h10[..., None] * D[k[..., None], cols] + h11[..., None] * D[k[..., None] + 1, cols])
     lo = _hold_ramp(knots[0] - x, knots[1] - knots[0])
     hi = _hold_ramp(x - knots[-1], knots[-1] - knots[-2])
-    return w + hi[..., None] * D[-1] - lo[..., None] * D[0]
+    return w + hi[..., None] * D[-1, cols] - lo[..., None] * D[0, cols]
+
+
+def weights(axis: AxisBasis, x: jax.Array) -> jax.Array:
+    """Cardinal weights w(x) with f(x) = w(x)·y for any data y on ``axis``.
+
+    x: any shape, table units. Returns x.shape + (n,).
+    """
+    x = jnp.asarray(x, dtype=axis.knots.dtype)
+    return _cardinal(axis, x, _interval(axis, x), jnp.arange(axis.size))
+
+
+def _node_window(axis: AxisBasis, x: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(k, s, s + [0 … m)) for x: its interval k and window start s = clip(k − 1, 0, n − m)
+    (int32), m = min(4, n)."""
+    k = _interval(axis, x)
+    m = min(4, axis.size)
+    s = jnp.clip(k - 1, 0, axis.size - m).astype(jnp.int32)
+    return k, s, s[..., None] + jnp.arange(m)
 
 
 def local_weights(axis: AxisBasis, x: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -126,16 +151,24 @@ def local_weights(axis: AxisBasis, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     A Hermite piece on [x_k, x_k+1] uses nodes k−1…k+2 (the slopes are three-point), the
     holds beyond the ends use the end slopes (nodes 0…2, n−3…n−1), the linear fit nodes
     k, k+1; so the window s = clip(k − 1, 0, n − m) holds them all and a table at a point
-    is a contraction over m nodes per axis instead of n.
+    is a contraction over m nodes per axis instead of n. The weights are computed on the
+    window's nodes only.
     """
-    n = axis.size
-    m = min(4, n)
-    xc = jnp.clip(jnp.asarray(x, dtype=axis.knots.dtype), axis.knots[0], axis.knots[-1])
-    k = jnp.clip(jnp.searchsorted(axis.knots, xc, side="right", method="compare_all") - 1,
-                 0, n - 2)      # as in weights: XLA:CPU runs the default method as a loop
-    start = jnp.clip(k - 1, 0, n - m).astype(jnp.int32)
-    w = weights(axis, x)
-    return start, jnp.take_along_axis(w, start[..., None] + jnp.arange(m), axis=-1)
+    x = jnp.asarray(x, dtype=axis.knots.dtype)
+    k, s, cols = _node_window(axis, x)
+    return s, _cardinal(axis, x, k, cols)
+
+
+def local_weights_and_slopes(axis: AxisBasis, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(s, W) with W = [w, dw/dx] (x.shape + (m, 2)) on the window s of :func:`local_weights`.
+
+    dw/dx is the forward-mode derivative of the weights (the C¹ holds included), so a
+    table's value and slope at x come from one contraction of its window with W.
+    """
+    x = jnp.asarray(x, dtype=axis.knots.dtype)
+    k, s, cols = _node_window(axis, x)
+    w, dw = jax.jvp(lambda y: _cardinal(axis, y, k, cols), (x,), (jnp.ones_like(x),))
+    return s, jnp.stack([w, dw], axis=-1)
 
 
 def smooth_clip(x: jax.Array, lo: float, hi: float, blend: float) -> jax.Array:
