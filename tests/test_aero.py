@@ -120,14 +120,14 @@ def _stacked(lookup, model, x):
     return jnp.stack([v for _, v in sorted(lookup(model, *x).items())])
 
 
-@functools.partial(jit, static_argnums=0)
-def _lookup_derivatives(lookup, model, pts, mix):
-    """At points (P, 3): the stacked table values, their Jacobian in (α, β, δe) and the
-    Hessian of their combination with ``mix``."""
-    f = lambda m, y: _stacked(lookup, m, y)
-    at = lambda x: (f(model, x), jax.jacfwd(lambda y: f(model, y))(x),
-                    jax.hessian(lambda y: f(model, y) @ mix)(x))
-    return jax.vmap(at)(pts)
+@functools.partial(jit, static_argnums=(0, 4))
+def _lookup_derivatives(lookup, model, pts, mix, second=False):
+    """At points (P, 3): the stacked table values and their Jacobian in (α, β, δe), or (with
+    ``second``) the Hessian of their combination with ``mix``."""
+    f = lambda y: _stacked(lookup, model, y)
+    if second:
+        return jax.vmap(jax.hessian(lambda y: f(y) @ mix))(pts)
+    return jax.vmap(lambda x: (f(x), jax.jacfwd(f)(x)))(pts)
 
 
 @jit
@@ -141,17 +141,23 @@ def _rule_partial_derivatives(model, pts, tables_dot):
     return jax.vmap(at)(pts)
 
 
+def _assert_close(checks):
+    for name, got, want in checks:
+        scale = float(jnp.max(jnp.abs(want)))
+        assert scale > 1e-3, name                # not all zero
+        np.testing.assert_allclose(got, want, rtol=0, atol=2e-14 * max(scale, 1.0), err_msg=name)
+
+
 @pytest.mark.parametrize("method", ["c1", pytest.param("linear", marks=pytest.mark.slow)])
 def test_lookup_derivative_rule_equals_autodiff(aero, aero_linear, method, rng):
     """The custom JVP of the table lookup (values and slopes from one window contraction)
-    gives the values, Jacobians and Hessians (forward over reverse) that autodiff of the
-    lookup itself gives; the same Jacobian columns with δe not differentiated, and, along a
-    tangent of the tables, the lookup of that tangent (the fit is linear in the data)."""
+    gives the values and Jacobians that autodiff of the lookup itself gives; the same
+    Jacobian columns with δe not differentiated; and, along a tangent of the tables, the
+    lookup of that tangent (the fit is linear in the data)."""
     model = aero if method == "c1" else aero_linear
     pts = _lookup_points(rng)
-    mix = jnp.asarray(rng.normal(size=_stacked(_table_values_point.fun, model, pts[0]).shape))
-    got = _lookup_derivatives(_table_values_point, model, pts, mix)
-    want = _lookup_derivatives(_table_values_point.fun, model, pts, mix)
+    got = _lookup_derivatives(_table_values_point, model, pts, None)
+    want = _lookup_derivatives(_table_values_point.fun, model, pts, None)
     tables = {k: v for k, v in vars(model).items() if k.startswith("t")
               and isinstance(v, jax.Array)}
     dot_tables = {k: jnp.asarray(rng.normal(size=v.shape)) for k, v in tables.items()}
@@ -159,11 +165,18 @@ def test_lookup_derivative_rule_equals_autodiff(aero, aero_linear, method, rng):
     in_ab, by_tables = _rule_partial_derivatives(model, pts,
                                                  dataclasses.replace(zero, **dot_tables))
     of_dot = _lookup_derivatives(_table_values_point.fun, dataclasses.replace(model, **dot_tables),
-                                 pts, mix)[0]
-    checks = [("value", got[0], want[0]), ("jacobian", got[1], want[1]),
-              ("hessian", got[2], want[2]), ("in α, β only", in_ab, want[1][..., :2]),
-              ("tables", by_tables, of_dot)]
-    for name, g, w in checks:
-        scale = float(jnp.max(jnp.abs(w)))
-        assert scale > 1e-3, name                # not all zero
-        np.testing.assert_allclose(g, w, rtol=0, atol=2e-14 * max(scale, 1.0), err_msg=name)
+                                 pts, None)[0]
+    _assert_close([("value", got[0], want[0]), ("jacobian", got[1], want[1]),
+                   ("in α, β only", in_ab, want[1][..., :2]), ("tables", by_tables, of_dot)])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["c1", "linear"])
+def test_lookup_derivative_rule_second_derivatives(aero, aero_linear, method, rng):
+    """Differentiating the rule (forward over reverse) gives the Hessians of autodiff of the
+    lookup itself, for a random combination of the tables."""
+    model = aero if method == "c1" else aero_linear
+    pts = _lookup_points(rng)
+    mix = jnp.asarray(rng.normal(size=_stacked(_table_values_point.fun, model, pts[0]).shape))
+    _assert_close([("hessian", _lookup_derivatives(_table_values_point, model, pts, mix, True),
+                    _lookup_derivatives(_table_values_point.fun, model, pts, mix, True))])

@@ -103,28 +103,33 @@ def _interval(axis: AxisBasis, x: jax.Array) -> jax.Array:
                     0, axis.size - 2)
 
 
-def _cardinal(axis: AxisBasis, x: jax.Array, k: jax.Array, cols: jax.Array) -> jax.Array:
-    """The cardinal weights of x (interval k) on the nodes ``cols`` (x.shape + (c,)).
+def _cardinal(axis: AxisBasis, x: jax.Array, k: jax.Array, cols=None) -> jax.Array:
+    """The cardinal weights of x (interval k) on the nodes ``cols`` (x.shape + (c,)), on all
+    n nodes if None.
 
     Hermite piece: w = e_k h00(t) + e_k+1 h01(t) + h h10(t) D_k + h h11(t) D_k+1 on
     t = (x − x_k)/h, plus the holds beyond the ends ρ(x − x_end) D_end − ρ(x_0 − x) D_0.
     """
-    knots = axis.knots
+    knots, D = axis.knots, axis.slopes
+    if cols is None:
+        node = lambda i: jax.nn.one_hot(i, axis.size, dtype=x.dtype)
+        row = lambda i: D[i]
+    else:
+        node = lambda i: (cols == i[..., None]).astype(x.dtype)
+        row = lambda i: D[jnp.asarray(i)[..., None], cols]
     h = knots[k + 1] - knots[k]
     t = (jnp.clip(x, knots[0], knots[-1]) - knots[k]) / h
-    e0 = (cols == k[..., None]).astype(x.dtype)
-    e1 = (cols == k[..., None] + 1).astype(x.dtype)
+    e0, e1 = node(k), node(k + 1)
     if axis.method == "linear":
         return e0 * (1 - t)[..., None] + e1 * t[..., None]
     t2, t3 = t * t, t * t * t
     h00, h01 = 2 * t3 - 3 * t2 + 1, -2 * t3 + 3 * t2
     h10, h11 = (t3 - 2 * t2 + t) * h, (t3 - t2) * h
-    D = axis.slopes
     w = (e0 * h00[..., None] + e1 * h01[..., None]
-         + h10[..., None] * D[k[..., None], cols] + h11[..., None] * D[k[..., None] + 1, cols])
+         + h10[..., None] * row(k) + h11[..., None] * row(k + 1))
     lo = _hold_ramp(knots[0] - x, knots[1] - knots[0])
     hi = _hold_ramp(x - knots[-1], knots[-1] - knots[-2])
-    return w + hi[..., None] * D[-1, cols] - lo[..., None] * D[0, cols]
+    return w + hi[..., None] * row(-1) - lo[..., None] * row(0)
 
 
 def weights(axis: AxisBasis, x: jax.Array) -> jax.Array:
@@ -133,7 +138,7 @@ def weights(axis: AxisBasis, x: jax.Array) -> jax.Array:
     x: any shape, table units. Returns x.shape + (n,).
     """
     x = jnp.asarray(x, dtype=axis.knots.dtype)
-    return _cardinal(axis, x, _interval(axis, x), jnp.arange(axis.size))
+    return _cardinal(axis, x, _interval(axis, x))
 
 
 def _node_window(axis: AxisBasis, x: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
