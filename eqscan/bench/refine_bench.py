@@ -84,11 +84,11 @@ def run_baseline(fn, cand: dict, settings: RefineSettings) -> dict:
 def _timed(fn, repeats: int) -> tuple[dict, object]:
     """First call (compiles), then the best of ``repeats`` warm calls
     (:func:`~eqscan.bench.timing.first_then_repeat`): wall and CPU, and the last output."""
-    out = []
-    t = first_then_repeat(lambda: out.append(fn()), repeats)
+    last = [None]
+    t = first_then_repeat(lambda: last.__setitem__(0, fn()), repeats)
     best = t["times_s"].index(t["min_s"])
     return {"first_call_s": t["first_call_s"], "wall_s": t["min_s"],
-            "cpu_s": t["cpu_times_s"][best]}, out[-1]
+            "cpu_s": t["cpu_times_s"][best]}, last[0]
 
 
 def compare(mine: dict, base: dict) -> dict:

@@ -11,6 +11,11 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+#: zlib level of the PNGs: Pillow's default, 6, took 0.1-0.3 s more CPU on the study's
+#: eleven figures (4.23-4.32 s against 4.01-4.13 s); level 1 writes them 13 % larger
+#: (1.24 -> 1.40 MB), the pixels the same (docs/performance.md)
+PNG_COMPRESS_LEVEL = 1
+
 
 def blank_figure(*, figsize, margins: dict | None = None) -> Figure:
     """An empty figure on its own Agg canvas (for subfigures): constrained layout, or,
@@ -42,8 +47,3 @@ def save_png(fig: Figure, out_png, dpi: int) -> Path:
     fig.savefig(out_png, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return out_png
 
-
-#: zlib level of the PNGs: Pillow's default, 6, took 0.1-0.3 s more CPU on the study's
-#: eleven figures (4.23-4.32 s against 4.01-4.13 s); level 1 writes them 13 % larger
-#: (1.24 -> 1.40 MB), the pixels the same (docs/performance.md)
-PNG_COMPRESS_LEVEL = 1
